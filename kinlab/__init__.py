@@ -1,0 +1,65 @@
+"""kinlab: character animation and kinematics for teaching.
+
+Angles are in degrees everywhere.  Conventions (twist-bend-twist Euler angles, canonical bones
+along +x, forward kinematics, skinning, Catmull-Rom keys) follow the course's SPEC.
+"""
+
+from __future__ import annotations
+
+from .animation import INTERPOLATIONS, Animation
+from .demo import demo_rig, demo_rigs, tube_mesh
+from .errors import (
+    KeyframeError,
+    KinlabError,
+    KinlabTypeError,
+    KinlabValueError,
+    KinlabWarning,
+    RigFileError,
+    ShapeError,
+    SkeletonError,
+    WeightsError,
+)
+from .io import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
+from .kinematics import forward_kinematics, tails, tips, transformed_tips
+from .rig import Rig
+from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
+from .skeleton import Skeleton, copy_skeleton_at, rest_transform
+from .skinning import (
+    check_weights,
+    dual_quaternion_skinning,
+    lbs_matrix,
+    linear_blend_skinning,
+    rigid_skinning,
+    stack_transforms,
+)
+from .splines import (
+    catmull_rom_interpolation,
+    ease_in,
+    ease_in_out,
+    ease_out,
+    linear_interpolation,
+    smoothstep,
+    tcb_interpolation,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    # errors
+    "KinlabError", "KinlabValueError", "KinlabTypeError", "ShapeError", "SkeletonError",
+    "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
+    # rotations, skeletons, forward kinematics
+    "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
+    "Skeleton", "rest_transform", "copy_skeleton_at",
+    "forward_kinematics", "transformed_tips", "tips", "tails",
+    # skinning
+    "rigid_skinning", "linear_blend_skinning", "dual_quaternion_skinning", "lbs_matrix",
+    "stack_transforms", "check_weights",
+    # keyframes
+    "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation",
+    "ease_in", "ease_out", "ease_in_out", "smoothstep", "Animation", "INTERPOLATIONS",
+    # rigs and files
+    "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
+    "demo_rig", "demo_rigs", "tube_mesh",
+]  # fmt: skip

@@ -1,0 +1,98 @@
+"""The ``kinlab`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import __version__
+from .demo import demo_rig, demo_rigs
+from .errors import KinlabError
+from .io import read_rig
+from .kinematics import forward_kinematics, tips
+from .rig import Rig
+
+
+def animation_report(rig: Rig, fps: float = 30.0) -> str:
+    """A short text report of a rig and its animation: bones, keys, the path length of each IK tip."""
+    skel, anim = rig.skeleton, rig.animation
+    lines = [f"rig          {rig.name or '(unnamed)'}", f"bones        {skel.n_bones}: {', '.join(skel.names)}"]
+    if rig.vertices is not None:
+        lines.append(f"mesh         {len(rig.vertices)} vertices, {len(rig.faces)} faces")
+    lines.append(f"weights      {'none' if rig.weights is None else f'{rig.weights.shape[1]} columns'}")
+    lines.append(
+        f"animation    {len(anim.bones)} tracks, {anim.n_keys} keys, "
+        f"t = {anim.start:g} .. {anim.end:g} s, {anim.interpolation}"
+    )
+    if anim.n_keys:
+        n_frames = max(round(anim.duration * fps) + 1, 2)
+        t = np.linspace(anim.start, anim.end, n_frames)
+        T = forward_kinematics(skel, anim.sample(t))  # (frames, n, 4, 4)
+        ends = rig.ik_bones or [int(np.argmax([len(_ancestors(skel, b)) for b in range(skel.n_bones)]))]
+        for b in ends:
+            path = tips(skel, [b], T=T)[:, 0]  # (frames, 3)
+            length = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+            lines.append(f"tip path     {skel.names[b]}: {length:.4f} over {n_frames} frames at {fps:g} fps")
+    return "\n".join(lines)
+
+
+def _ancestors(skel, b: int) -> list[int]:
+    out = []
+    while b >= 0:
+        out.append(b)
+        b = int(skel.parent[b])
+    return out
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    print(animation_report(demo_rig(args.rig), fps=args.fps))
+    return 0
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    print(animation_report(read_rig(args.rig), fps=args.fps))
+    return 0
+
+
+def _cmd_rigs(args: argparse.Namespace) -> int:
+    for name, desc in demo_rigs().items():
+        print(f"{name:12s} {desc}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kinlab", description="kinlab: character animation and kinematics for teaching."
+    )
+    parser.add_argument("--version", action="version", version=f"kinlab {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("demo", help="report on a built-in rig's animation (bones, keys, tip path length)")
+    p.add_argument("--rig", default="robot-arm", choices=sorted(demo_rigs()), help="built-in rig (default robot-arm)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("info", help="the same report for a rig file (course JSON with PLY mesh and DMAT weights)")
+    p.add_argument("rig", help="path to a rig .json file")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("rigs", help="list the built-in demo rigs")
+    p.set_defaults(func=_cmd_rigs)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except KinlabError as exc:
+        print(f"kinlab {args.command}: error: {exc}", file=sys.stderr)
+        return 1

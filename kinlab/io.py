@@ -1,0 +1,383 @@
+"""Rig files: the course's JSON rig format with its PLY mesh and DMAT weights.
+
+JSON layout (every field but ``bones`` optional)::
+
+    {"model": {"file": "arm.ply"}, "weights": {"file": "arm.dmat"},
+     "ik_constraints": 4 | [3, 7],
+     "fk_animation": [{"bone_id": 2, "keys": [{"t": 0, "xzx": [0, 0, 0]}, ...]}, ...],
+     "bones": [{"parent_id": -1, "weight_id": 0, "length": 1.0, "rest_T": 4x4 or 3x4 rows,
+                "xzx_min": [..3], "xzx_max": [..3], "xzx": [..3], "name": "shoulder"}, ...]}
+
+File names are relative to the JSON file.  DMAT is ASCII: a ``cols rows`` header, then the
+values column by column.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .animation import Animation
+from .errors import KinlabError, RigFileError
+from .rig import Rig
+from .skeleton import Skeleton
+
+__all__ = ["read_dmat", "read_mesh", "read_rig", "write_dmat", "write_mesh", "write_rig"]
+
+PathLike = str | os.PathLike
+
+
+# --------------------------------------------------------------------------- DMAT
+def read_dmat(path: PathLike) -> np.ndarray:
+    """Read an ASCII DMAT matrix: header ``cols rows``, then values column-major.
+
+    returns  (rows, cols) float array
+    """
+    path = Path(path)
+    text = _read_text(path)
+    lines = text.splitlines()
+    if not lines or not lines[0].strip():
+        raise RigFileError(f"{path}: line 1: empty file; expected a 'cols rows' header")
+    head = lines[0].split()
+    if len(head) != 2 or not all(h.isdigit() for h in head):
+        raise RigFileError(f"{path}: line 1: expected a 'cols rows' header of two whole numbers, got {lines[0]!r}")
+    cols, rows = int(head[0]), int(head[1])
+    if cols == 0 and rows == 0:
+        raise RigFileError(f"{path}: line 1: binary DMAT ('0 0' header) is not supported; save it as ASCII")
+    tokens = text.split()[2:]
+    try:
+        values = np.array(tokens, dtype=float)
+    except ValueError:
+        for lineno, line in enumerate(lines[1:], start=2):
+            for tok in line.split():
+                try:
+                    float(tok)
+                except ValueError:
+                    raise RigFileError(f"{path}: line {lineno}: {tok!r} is not a number") from None
+        raise
+    if values.size != rows * cols:
+        what = "truncated?" if values.size < rows * cols else "extra values after the matrix"
+        raise RigFileError(
+            f"{path}: the header says {cols} columns x {rows} rows = {rows * cols} values, found {values.size} ({what})"
+        )
+    if not np.all(np.isfinite(values)):
+        k = int(np.argmax(~np.isfinite(values)))
+        raise RigFileError(
+            f"{path}: value {k} (row {k % rows}, column {k // rows}) is {values[k]}; expected finite numbers"
+        )
+    return values.reshape(cols, rows).T.copy()
+
+
+def write_dmat(path: PathLike, M: np.ndarray) -> None:
+    """Write a 2-D matrix as ASCII DMAT (``cols rows`` header, column-major, full precision)."""
+    M = np.asarray(M, dtype=float)
+    if M.ndim != 2:
+        raise RigFileError(f"{path}: DMAT holds a 2-D matrix, got shape {M.shape}")
+    body = "\n".join(repr(float(v)) for v in M.T.ravel())
+    _atomic_write(Path(path), f"{M.shape[1]} {M.shape[0]}\n{body}\n")
+
+
+# --------------------------------------------------------------------------- meshes
+def read_mesh(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh (PLY, OBJ, OFF, STL, ... via trimesh), keeping the vertex order.
+
+    returns  vertices (nv, 3) float, faces (nf, 3) int
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise RigFileError(f"{path}: no such mesh file")
+    expected = _ply_counts(path) if path.suffix.lower() == ".ply" else {}
+    try:
+        mesh = trimesh.load(path, process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many kinds on corrupt files
+        raise RigFileError(f"{path}: could not read the mesh: {exc}") from None
+    V = np.asarray(mesh.vertices, dtype=float)
+    F = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    for element, got in (("vertex", len(V)), ("face", len(F))):
+        if element in expected and expected[element] != got:
+            raise RigFileError(
+                f"{path}: header declares {expected[element]} {element} elements but {got} were read "
+                "(truncated file, or faces that are not triangles?)"
+            )
+    return V, F
+
+
+def write_mesh(path: PathLike, V: np.ndarray, F: np.ndarray) -> None:
+    """Write a triangle mesh; binary PLY with double coordinates (as the course files) for ``.ply``,
+    otherwise the format trimesh infers from the suffix."""
+    path = Path(path)
+    V, F = np.asarray(V, float), np.asarray(F, np.int64)
+    if path.suffix.lower() == ".ply":
+        header = (
+            f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\n"
+            "property double x\nproperty double y\nproperty double z\n"
+            f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n"
+        )
+        faces = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
+        faces["n"], faces["v"] = 3, F
+        _atomic_write(path, header.encode() + V.astype("<f8").tobytes() + faces.tobytes())
+        return
+    import trimesh
+
+    _atomic_write(path, trimesh.Trimesh(V, F, process=False).export(file_type=path.suffix.lstrip(".").lower()))
+
+
+def _ply_counts(path: Path) -> dict[str, int]:
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
+    if not head.startswith(b"ply"):
+        raise RigFileError(f"{path}: line 1: not a PLY file (expected 'ply')")
+    counts = {}
+    for lineno, raw in enumerate(head.split(b"\n"), start=1):
+        line = raw.decode("ascii", "replace").strip()
+        if line == "end_header":
+            return counts
+        parts = line.split()
+        if parts[:1] == ["element"]:
+            if len(parts) != 3 or not parts[2].isdigit():
+                raise RigFileError(f"{path}: line {lineno}: malformed element line {line!r}")
+            counts[parts[1]] = int(parts[2])
+    raise RigFileError(f"{path}: no 'end_header' in the first 4096 bytes; the PLY header is malformed or truncated")
+
+
+# --------------------------------------------------------------------------- JSON rigs
+def read_rig(path: PathLike) -> Rig:
+    """Read a course JSON rig with its mesh and weights.
+
+    returns  a :class:`Rig`: ``.skeleton``, ``.vertices (nv, 3)``, ``.faces (nf, 3)``,
+             ``.weights (nv, nw)`` (None if the file names none), ``.animation`` (Catmull-Rom,
+             from ``fk_animation``) and ``.ik_bones`` (from ``ik_constraints``)
+    """
+    path = Path(path)
+    text = _read_text(path)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise RigFileError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from None
+    if not isinstance(doc, dict):
+        raise RigFileError(f"{path}: expected a JSON object at the top, got {type(doc).__name__}")
+    where = _Where(path)
+    bones = where.get(doc, "bones", list)
+    if not bones:
+        raise RigFileError(f"{path}: bones: expected a non-empty list of bones")
+    n = len(bones)
+    fields: dict[str, list[Any]] = {
+        k: [] for k in ("parent", "weight_index", "length", "rest_T", "xzx_min", "xzx_max", "xzx", "names")
+    }
+    for i, bone in enumerate(bones):
+        w = f"bones[{i}]"
+        if not isinstance(bone, dict):
+            raise RigFileError(f"{path}: {w}: expected an object, got {type(bone).__name__}")
+        fields["parent"].append(where.number(bone, "parent_id", w, integer=True))
+        fields["weight_index"].append(where.number(bone, "weight_id", w, integer=True, default=-1))
+        fields["length"].append(where.number(bone, "length", w))
+        fields["rest_T"].append(where.matrix(bone, "rest_T", w))
+        fields["xzx_min"].append(where.vector(bone, "xzx_min", w, default=[-np.inf] * 3))
+        fields["xzx_max"].append(where.vector(bone, "xzx_max", w, default=[np.inf] * 3))
+        fields["xzx"].append(where.vector(bone, "xzx", w, default=[0.0] * 3))
+        fields["names"].append(str(bone.get("name", f"bone{i}")))
+    try:
+        skeleton = Skeleton(
+            fields["parent"],
+            np.array(fields["rest_T"]),
+            fields["length"],
+            fields["weight_index"],
+            fields["xzx"],
+            fields["xzx_min"],
+            fields["xzx_max"],
+            fields["names"],
+        )
+    except KinlabError as exc:
+        raise RigFileError(f"{path}: bones: {exc}") from None
+
+    tracks = {}
+    for k, track in enumerate(where.get(doc, "fk_animation", list, default=[])):
+        w = f"fk_animation[{k}]"
+        if not isinstance(track, dict):
+            raise RigFileError(f"{path}: {w}: expected an object with bone_id and keys")
+        bone = where.number(track, "bone_id", w, integer=True)
+        if not 0 <= bone < n:
+            raise RigFileError(f"{path}: {w}.bone_id = {bone}; expected a bone index in [0, {n})")
+        if bone in tracks:
+            raise RigFileError(f"{path}: {w}.bone_id = {bone}: a second track for the same bone")
+        keys = where.get(track, "keys", list, w)
+        if not keys:
+            raise RigFileError(f"{path}: {w}.keys: the track is empty; expected at least one key")
+        tracks[bone] = [
+            (where.number(key, "t", f"{w}.keys[{j}]"), where.vector(key, "xzx", f"{w}.keys[{j}]"))
+            for j, key in enumerate(keys)
+        ]
+    try:
+        animation = Animation(n, tracks)
+    except KinlabError as exc:
+        raise RigFileError(f"{path}: fk_animation: {exc}") from None
+
+    ik = doc.get("ik_constraints", [])
+    ik_bones = [ik] if isinstance(ik, int) and not isinstance(ik, bool) else ik
+    if not isinstance(ik_bones, list) or not all(isinstance(b, int) and not isinstance(b, bool) for b in ik_bones):
+        raise RigFileError(f"{path}: ik_constraints: expected a bone index or a list of them, got {ik!r}")
+    for b in ik_bones:
+        if not 0 <= b < n:
+            raise RigFileError(f"{path}: ik_constraints: bone {b} is out of range; expected an index in [0, {n})")
+
+    V = F = W = None
+    if "model" in doc:
+        V, F = read_mesh(path.parent / where.file(doc, "model"))
+    if "weights" in doc:
+        if V is None:
+            raise RigFileError(f"{path}: weights: a weights file needs a model (mesh) file too")
+        wpath = path.parent / where.file(doc, "weights")
+        W = read_dmat(wpath)
+        if W.shape != (len(V), skeleton.n_weights):
+            raise RigFileError(
+                f"{wpath}: weights are {W.shape[0]} x {W.shape[1]}; expected {len(V)} rows (mesh vertices) x "
+                f"{skeleton.n_weights} columns (max weight_id + 1)"
+            )
+    try:
+        return Rig(skeleton, V, F, W, animation, ik_bones, name=path.stem)
+    except KinlabError as exc:
+        raise RigFileError(f"{path}: {exc}") from None
+
+
+def write_rig(rig: Rig, path: PathLike) -> None:
+    """Write ``rig`` as JSON, with its mesh (``.ply``) and weights (``.dmat``) beside it."""
+    path = Path(path)
+    s = rig.skeleton
+    doc: dict[str, Any] = {}
+    if rig.vertices is not None:
+        mesh = path.with_suffix(".ply")
+        write_mesh(mesh, rig.vertices, rig.faces if rig.faces is not None else np.zeros((0, 3), int))
+        doc["model"] = {"file": mesh.name}
+    if rig.weights is not None:
+        wpath = path.with_suffix(".dmat")
+        write_dmat(wpath, rig.weights)
+        doc["weights"] = {"file": wpath.name}
+    anim = rig.animation
+    doc["fk_animation"] = [
+        {"bone_id": b, "keys": [{"t": t, "xzx": v.tolist()} for t, v in anim.keys(b)]} for b in anim.bones
+    ]
+    doc["ik_constraints"] = list(rig.ik_bones)
+    doc["bones"] = [
+        {
+            "name": s.names[i],
+            "parent_id": int(s.parent[i]),
+            "weight_id": int(s.weight_index[i]),
+            "length": float(s.length[i]),
+            "xzx_min": _json_limits(s.xzx_min[i]),
+            "xzx_max": _json_limits(s.xzx_max[i]),
+            "xzx": s.xzx[i].tolist(),
+            "rest_T": s.rest_T[i].tolist(),
+        }
+        for i in range(s.n_bones)
+    ]
+    _atomic_write(path, json.dumps(doc, indent=1))
+
+
+def _json_limits(v: np.ndarray) -> list[float]:
+    # JSON has no infinity; the course files use 1e10 for "unlimited".
+    return np.clip(v, -1e10, 1e10).tolist()
+
+
+class _Where:
+    """Field access that names the file and the field in every error."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, where: str, msg: str) -> RigFileError:
+        return RigFileError(f"{self.path}: {where}: {msg}")
+
+    def get(self, obj: dict, key: str, kind: type, where: str = "", default: Any = ...) -> Any:
+        name = f"{where}.{key}" if where else key
+        if key not in obj:
+            if default is ...:
+                raise self.fail(name, "missing")
+            return default
+        value = obj[key]
+        if not isinstance(value, kind):
+            raise self.fail(name, f"expected a {kind.__name__}, got {type(value).__name__} {value!r:.60}")
+        return value
+
+    def number(self, obj: dict, key: str, where: str, integer: bool = False, default: Any = ...) -> Any:
+        name = f"{where}.{key}"
+        if key not in obj:
+            if default is ...:
+                raise self.fail(name, "missing")
+            return default
+        v = obj[key]
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+        if integer:
+            ok = ok and float(v).is_integer()
+        if not ok:
+            raise self.fail(name, f"expected {'an integer' if integer else 'a finite number'}, got {v!r:.60}")
+        return int(v) if integer else float(v)
+
+    def vector(self, obj: dict, key: str, where: str, default: Any = ...) -> list[float]:
+        name = f"{where}.{key}"
+        if key not in obj:
+            if default is ...:
+                raise self.fail(name, "missing")
+            return default
+        v = obj[key]
+        if not (
+            isinstance(v, list)
+            and len(v) == 3
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        ):
+            raise self.fail(name, f"expected 3 numbers, got {v!r:.60}")
+        return [float(x) for x in v]
+
+    def matrix(self, obj: dict, key: str, where: str) -> np.ndarray:
+        name = f"{where}.{key}"
+        if key not in obj:
+            raise self.fail(name, "missing")
+        v = obj[key]
+        ok = (
+            isinstance(v, list)
+            and len(v) in (3, 4)
+            and all(
+                isinstance(r, list)
+                and len(r) == 4
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r)
+                for r in v
+            )
+        )
+        if not ok:
+            raise self.fail(name, f"expected 3 or 4 rows of 4 numbers, got {v!r:.80}")
+        M = np.eye(4)
+        M[: len(v)] = v
+        return M
+
+    def file(self, doc: dict, key: str) -> str:
+        entry = self.get(doc, key, dict)
+        name = self.get(entry, "file", str, key)
+        return name
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise RigFileError(f"{path}: no such file") from None
+    except UnicodeDecodeError as exc:
+        raise RigFileError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+
+
+def _atomic_write(path: Path, data: str | bytes) -> None:
+    """Write via a temporary file and rename, so a crash never leaves half a file."""
+    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, mode) as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise

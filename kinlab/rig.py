@@ -1,0 +1,83 @@
+"""A rig: skeleton plus (optionally) a rest mesh, skinning weights, an animation and IK bones."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import as_array
+from .animation import Animation
+from .errors import KinlabValueError, WeightsError
+from .kinematics import forward_kinematics
+from .skeleton import Skeleton
+from .skinning import check_weights, dual_quaternion_skinning, linear_blend_skinning
+
+__all__ = ["Rig"]
+
+
+@dataclass
+class Rig:
+    """Everything a character needs to be posed and drawn.
+
+    skeleton   the bones
+    vertices   (nv, 3) rest mesh positions, or None
+    faces      (nf, 3) triangle vertex indices, or None
+    weights    (nv, skeleton.n_weights) skinning weights, or None
+    animation  keyframed :class:`Animation` (may have no tracks)
+    ik_bones   bone indices whose tips are IK end effectors
+    name       a label for reports and plots
+    """
+
+    skeleton: Skeleton
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    animation: Animation | None = None
+    ik_bones: list[int] = field(default_factory=list)
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        n = self.skeleton.n_bones
+        if self.vertices is not None:
+            self.vertices = as_array(self.vertices, "vertices", (None, 3))
+        if self.faces is not None:
+            if self.vertices is None:
+                raise KinlabValueError("faces given without vertices")
+            self.faces = as_array(self.faces, "faces", (None, 3), dtype=np.int64)
+            nv = len(self.vertices)
+            bad = (self.faces < 0) | (self.faces >= nv)
+            if bad.any():
+                f = int(np.argwhere(bad)[0][0])
+                raise KinlabValueError(f"faces[{f}] = {self.faces[f].tolist()} has vertex indices outside [0, {nv})")
+        if self.weights is not None:
+            if self.vertices is None:
+                raise WeightsError("weights given without vertices")
+            self.weights = as_array(self.weights, "weights", (len(self.vertices), self.skeleton.n_weights))
+            check_weights(self.weights)
+        if self.animation is None:
+            self.animation = Animation(n)
+        elif self.animation.n_bones != n:
+            raise KinlabValueError(f"animation: made for {self.animation.n_bones} bones, the skeleton has {n}")
+        self.ik_bones = [int(b) for b in self.ik_bones]
+        for b in self.ik_bones:
+            if not 0 <= b < n:
+                raise KinlabValueError(f"ik_bones: bone {b} is out of range; expected an index in [0, {n})")
+
+    def deform(self, xzx: np.ndarray | None = None, method: str = "lbs") -> np.ndarray:
+        """Posed mesh vertices ``(nv, 3)`` for angles ``xzx`` ((n, 3) degrees; default the skeleton's).
+
+        method  "lbs" (linear blend) or "dqs" (dual quaternion)
+        """
+        if self.vertices is None or self.weights is None:
+            raise KinlabValueError(f"rig {self.name!r} has no mesh or no weights to deform")
+        T = forward_kinematics(self.skeleton, xzx)
+        if method == "lbs":
+            return linear_blend_skinning(self.vertices, self.skeleton, T, self.weights, check=False)
+        if method == "dqs":
+            return dual_quaternion_skinning(self.vertices, self.skeleton, T, self.weights, check=False)
+        raise KinlabValueError(f"method: expected 'lbs' or 'dqs', got {method!r}")
+
+    def __repr__(self) -> str:
+        mesh = f"{len(self.vertices)} vertices, {len(self.faces)} faces" if self.faces is not None else "no mesh"
+        return f"Rig({self.name!r}: {self.skeleton.n_bones} bones, {mesh}, {self.animation.n_keys} keys)"

@@ -1,0 +1,21 @@
+"""Shared fixtures: the course rigs from ../shared (skipped cleanly when absent)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+COURSE_RIGS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "course-rigs"
+
+
+def course_rig_paths() -> list[Path]:
+    return sorted(COURSE_RIGS.glob("*.json")) if COURSE_RIGS.is_dir() else []
+
+
+@pytest.fixture(params=course_rig_paths() or [None], ids=lambda p: p.stem if p else "absent")
+def course_rig_path(request) -> Path:
+    """Each course rig JSON in ../shared/data/course-rigs; skips when that folder is absent."""
+    if request.param is None:
+        pytest.skip(f"course rigs not found at {COURSE_RIGS} (they live in ../shared beside the repo)")
+    return request.param

@@ -1,0 +1,139 @@
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from reference import lbs_loop
+from strategies import posed_tree
+
+import kinlab as kl
+
+
+def random_weights(rng, nv, nw, k=None):
+    W = rng.uniform(0, 1, (nv, nw))
+    if k is not None:  # keep the k largest per row
+        cut = np.sort(W, axis=1)[:, -k][:, None]
+        W = np.where(W >= cut, W, 0)
+    return W / W.sum(axis=1, keepdims=True)
+
+
+@settings(max_examples=30)
+@given(posed_tree())
+def test_lbs_matches_per_bone_loop_dense_and_sparse(skel):
+    rng = np.random.default_rng(0)
+    V = rng.normal(size=(50, 3))
+    W = random_weights(rng, 50, skel.n_weights, k=min(4, skel.n_weights))
+    T = kl.forward_kinematics(skel)
+    ref = lbs_loop(V, skel.weight_index, T, W)
+    np.testing.assert_allclose(kl.linear_blend_skinning(V, skel, T, W), ref, atol=1e-10)
+    np.testing.assert_allclose(kl.linear_blend_skinning(V, skel, T, sp.csr_matrix(W)), ref, atol=1e-10)
+    M = kl.lbs_matrix(V, W)
+    np.testing.assert_allclose(M @ kl.stack_transforms(skel, T), ref, atol=1e-10)
+    Ms = kl.lbs_matrix(V, sp.csr_matrix(W))
+    assert sp.issparse(Ms)
+    np.testing.assert_allclose(Ms @ kl.stack_transforms(skel, T), ref, atol=1e-10)
+
+
+def test_lbs_skips_bones_without_weights():
+    rig = kl.demo_rig("character")
+    skel = rig.skeleton.at(np.random.default_rng(1).uniform(-40, 40, (15, 3)))
+    T = kl.forward_kinematics(skel)
+    ref = lbs_loop(rig.vertices, skel.weight_index, T, rig.weights)
+    np.testing.assert_allclose(kl.linear_blend_skinning(rig.vertices, skel, T, rig.weights), ref, atol=1e-12)
+
+
+@settings(max_examples=30)
+@given(posed_tree())
+def test_dqs_and_lbs_equal_rigid_for_one_hot_weights(skel):
+    rng = np.random.default_rng(2)
+    V = rng.normal(size=(40, 3))
+    bone = rng.integers(0, skel.n_bones, 40)
+    W = np.eye(skel.n_weights)[skel.weight_index[bone]]
+    T = kl.forward_kinematics(skel)
+    rigid = kl.rigid_skinning(V, skel, T, bone)
+    Vh = np.column_stack([V, np.ones(40)])
+    np.testing.assert_allclose(rigid, np.einsum("vij,vj->vi", T[bone], Vh)[:, :3], atol=1e-12)
+    np.testing.assert_allclose(kl.linear_blend_skinning(V, skel, T, W), rigid, atol=1e-10)
+    np.testing.assert_allclose(kl.dual_quaternion_skinning(V, skel, T, W), rigid, atol=1e-9)
+    np.testing.assert_allclose(kl.dual_quaternion_skinning(V, skel, T, sp.csr_matrix(W)), rigid, atol=1e-9)
+
+
+def test_dqs_handles_antipodal_quaternions():
+    # Twisting 350 degrees equals -10: the blend must take the short way, as with -10.
+    skel = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    V = np.array([[1.0, 0.5, 0.0]])
+    W = np.array([[0.5, 0.5]])
+    a = kl.dual_quaternion_skinning(V, skel, kl.forward_kinematics(skel, [[0, 0, 0], [350, 0, 0]]), W)
+    b = kl.dual_quaternion_skinning(V, skel, kl.forward_kinematics(skel, [[0, 0, 0], [-10, 0, 0]]), W)
+    np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_candy_wrapper_dqs_keeps_volume_lbs_collapses():
+    rig = kl.demo_rig("finger")
+    skel = rig.skeleton
+    # Twist the second bone by 170 degrees about its axis: LBS pinches the joint, DQS does not.
+    unlimited = kl.Skeleton(skel.parent, skel.rest_T, skel.length, skel.weight_index)
+    T = kl.forward_kinematics(unlimited, [[0, 0, 0], [170, 0, 0], [0, 0, 0], [0, 0, 0]])
+    V = rig.vertices
+    axis_dist = lambda P: np.linalg.norm(P[:, 1:], axis=1)  # the finger lies along x
+    joint = np.abs(V[:, 0] - 0.4) < 0.03
+    rest_r = axis_dist(V[joint]).mean()
+    lbs_r = axis_dist(kl.linear_blend_skinning(V, unlimited, T, rig.weights)[joint]).mean()
+    dqs_r = axis_dist(kl.dual_quaternion_skinning(V, unlimited, T, rig.weights)[joint]).mean()
+    assert lbs_r < 0.6 * rest_r
+    assert dqs_r > 0.9 * rest_r
+
+
+def test_skinned_rest_pose_equals_mesh():
+    for name in kl.demo_rigs():
+        rig = kl.demo_rig(name)
+        T = kl.forward_kinematics(rig.skeleton)
+        np.testing.assert_allclose(
+            kl.linear_blend_skinning(rig.vertices, rig.skeleton, T, rig.weights), rig.vertices, atol=1e-12
+        )
+        np.testing.assert_allclose(rig.deform(method="dqs"), rig.vertices, atol=1e-12)
+
+
+class TestErrors:
+    skel = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    T = kl.forward_kinematics(skel)
+    V = np.zeros((4, 3))
+
+    def test_wrong_rows(self):
+        with pytest.raises(kl.WeightsError, match=r"W: expected 4 rows \(one per vertex\), got shape \(3, 2\)"):
+            kl.linear_blend_skinning(self.V, self.skel, self.T, np.full((3, 2), 0.5))
+
+    def test_wrong_columns(self):
+        with pytest.raises(kl.WeightsError, match="expected 2 columns"):
+            kl.dual_quaternion_skinning(self.V, self.skel, self.T, np.full((4, 3), 1 / 3))
+
+    def test_negative(self):
+        W = np.full((4, 2), 0.5)
+        W[2] = [-0.5, 1.5]
+        with pytest.raises(kl.WeightsError, match=r"W\[2, 0\] = -0.5 is negative"):
+            kl.linear_blend_skinning(self.V, self.skel, self.T, W)
+        with pytest.raises(kl.WeightsError, match=r"W\[2, 0\] = -0.5 is negative"):
+            kl.linear_blend_skinning(self.V, self.skel, self.T, sp.csr_matrix(W))
+
+    def test_not_normalised_warns(self):
+        with pytest.warns(kl.KinlabWarning, match="1 of 4 rows do not sum to 1"):
+            W = np.full((4, 2), 0.5)
+            W[1] = [0.2, 0.2]
+            kl.linear_blend_skinning(self.V, self.skel, self.T, W)
+
+    def test_nan(self):
+        W = np.full((4, 2), 0.5)
+        W[0, 0] = np.nan
+        with pytest.raises(kl.KinlabError, match="W: NaN"):
+            kl.linear_blend_skinning(self.V, self.skel, self.T, W)
+
+    def test_bad_transforms_and_vertices(self):
+        with pytest.raises(kl.ShapeError, match=r"T: expected shape \(2, 4, 4\)"):
+            kl.linear_blend_skinning(self.V, self.skel, self.T[:1], np.full((4, 2), 0.5))
+        with pytest.raises(kl.ShapeError, match=r"V: expected shape \(\*, 3\)"):
+            kl.linear_blend_skinning(np.zeros((4, 2)), self.skel, self.T, np.full((4, 2), 0.5))
+
+    def test_rigid_bone_of_vertex(self):
+        with pytest.raises(kl.KinlabError, match=r"bone_of_vertex\[1\] = 7 is out of range"):
+            kl.rigid_skinning(self.V, self.skel, self.T, [0, 7, 0, 0])
+        with pytest.raises(kl.WeightsError, match="expected 4 entries"):
+            kl.rigid_skinning(self.V, self.skel, self.T, [0, 1])
