@@ -19,7 +19,9 @@ from .errors import (
     SkeletonError,
     WeightsError,
 )
+from .ik import end_effectors_objective_and_gradient, line_search, projected_gradient_descent
 from .io import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
+from .jacobian import kinematics_jacobian
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .rig import Rig
 from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
@@ -62,4 +64,6 @@ __all__ = [
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
     "demo_rig", "demo_rigs", "tube_mesh",
+    # inverse kinematics
+    "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
 ]  # fmt: skip
