@@ -20,6 +20,7 @@ from .errors import (
     WeightsError,
 )
 from .ik import end_effectors_objective_and_gradient, line_search, projected_gradient_descent
+from .ik_solver import IKResult, solve_ik, solve_ik_batch
 from .io import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
 from .jacobian import kinematics_jacobian
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
@@ -66,4 +67,5 @@ __all__ = [
     "demo_rig", "demo_rigs", "tube_mesh",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
+    "solve_ik", "solve_ik_batch", "IKResult",
 ]  # fmt: skip

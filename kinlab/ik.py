@@ -54,8 +54,7 @@ def end_effectors_objective_and_gradient(
     if goal.size != 3 * b.size:
         raise ShapeError(f"xb0: expected {3 * b.size} coordinates (3 per bone in b), got shape {goal.shape}")
     goal = goal.reshape(b.size, 3)
-    chain = _Chain(skeleton)
-    local = _tip_items(skeleton, b)
+    chain = _Chain(skeleton, b, _tip_items(skeleton, b))
     n = skeleton.n_bones
     lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
 
@@ -63,20 +62,20 @@ def end_effectors_objective_and_gradient(
         a = np.asarray(a, dtype=float)
         if a.shape != (3 * n,):
             raise ShapeError(f"a: expected the stacked pose of shape ({3 * n},), got {a.shape}")
-        return a.reshape(n, 3)
+        return a
 
     def f(a: np.ndarray) -> float:
-        F, _, _ = chain.frames(pose(a))
-        return float(np.sum((chain.points(F, b, local) - goal) ** 2))
+        d = chain.points(chain.frames(chain.structure.theta(pose(a)))) - goal
+        return float(np.einsum("kc,kc->", d, d))
 
     def grad_f(a: np.ndarray) -> np.ndarray:
-        F, c, s = chain.frames(pose(a))
-        x = chain.points(F, b, local)
-        J = chain.jacobian(F, chain.axes(F, c, s), b, local, x).reshape(3 * b.size, 3 * n)
-        return (J.T @ (2.0 * (x - goal).ravel())) * _DEG
+        F = chain.frames(chain.structure.theta(pose(a)))
+        x = chain.points(F)
+        Jt = chain.jacobian(F, x)  # (3n, k, 3) per radian
+        return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * _DEG
 
     def proj_z(a: np.ndarray) -> np.ndarray:
-        return np.clip(pose(a).ravel(), lo, hi)
+        return np.clip(pose(a), lo, hi)
 
     return f, grad_f, proj_z
 

@@ -1,14 +1,13 @@
 """The kinematic Jacobian ``J = dx/da`` of bone tips with respect to the pose angles.
 
 ``J[3k+c, 3j+d] = ∂x_bk,c / ∂a_j,d`` per degree (SPEC).  The exact form: turning angle ``d`` of
-bone ``j`` rotates everything below bone ``j`` about the unit axis ``w_jd`` through bone ``j``'s
+bone ``j`` rotates everything below bone ``j`` about a unit axis ``w_jd`` through bone ``j``'s
 posed tail ``t_j``, so
 
     ∂x/∂a_jd = (π/180) · w_jd × (x - t_j)     if ``j`` is ``b_k`` or one of its ancestors, else 0.
 
-With ``R(θ) = Rx(θ3)·Rz(θ2)·Rx(θ1)`` and ``F_j`` the posed frame of bone ``j`` (canonical to
-posed), the axes are, in bone ``j``'s posed frame, ``u1 = e_x``, ``u2 = Rx(θ1)ᵀ e_z`` and
-``u3 = (Rz(θ2) Rx(θ1))ᵀ e_x``; ``w_jd = F_j u_d``.
+With ``R(θ) = Rx(θ3)·Rz(θ2)·Rx(θ1)``, ``w_j3`` is the x-axis of bone ``j``'s frame before its
+rotation, ``w_j2`` the z-axis after the θ3 twist, ``w_j1`` the bone's posed x-axis.
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ from numpy.typing import ArrayLike
 from ._validate import as_index_array
 from .errors import KinlabValueError
 from .kinematics import forward_kinematics, tips
-from .rotations import _rotation_from_cos_sin, rigid_inverse
+from .rotations import rigid_inverse
 from .skeleton import Skeleton
 
 __all__ = ["FD_STEP", "kinematics_jacobian"]
@@ -30,84 +29,179 @@ FD_STEP = 1e-7
 _DEG = np.pi / 180.0
 
 
-class _Chain:
-    """A skeleton's structure prepared once for many fast FK + Jacobian evaluations (no checks).
+def _rotation_parts(axis: int) -> np.ndarray:
+    """(3, 4, 4) P, C, S with ``Rot(axis, θ) = P + cos θ · C + sin θ · S`` (homogeneous)."""
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    P, C, S = np.zeros((3, 4, 4))
+    P[axis, axis] = P[3, 3] = 1.0
+    C[j, j] = C[k, k] = 1.0
+    S[k, j], S[j, k] = 1.0, -1.0
+    return np.stack([P, C, S])
 
-    offset[j]  ``rest_T[parent]⁻¹ · rest_T[j]`` (``rest_T[j]`` for roots), so the posed frame of
-               bone ``j`` is ``F_j = F_parent · offset[j] · R(a_j)``
-    rounds     pointer-jumping schedule: (bones, their 2^r-th ancestors) per round
-    below      (n, n) float mask, ``below[k, j] = 1`` when ``j`` is ``k`` or an ancestor of ``k``
-    lo, hi     (n, 3) joint limits in degrees
+
+_PARTS = np.stack([_rotation_parts(0), _rotation_parts(2)])  # about x, about z
+_SKEW = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], float)  # e_x×, e_z×
+_BATCH_LEVELS = 16  # from this many poses on, compose level by level (less work, more numpy calls)
+
+
+class _Structure:
+    """What FK and Jacobians need from a skeleton, independent of pose and end effectors.
+
+    Each bone's ``R(θ) = Rx(θ3)·Rz(θ2)·Rx(θ1)`` is split into three one-axis *virtual joints*
+    (θ3 nearest the parent, carrying the rest offset ``rest_T[parent]⁻¹ · rest_T[j]``, then θ2,
+    then θ1), laid out parents first.  The posed frame of virtual joint ``q`` is
+    ``F_q = F_parent(q) · (A0_q + cos θ_q · A1_q + sin θ_q · A2_q)``; the last of a bone's three
+    is the bone's frame ``T · rest_T``.  A joint's world axis is a fixed column of its own frame.
     """
 
     def __init__(self, skeleton: Skeleton) -> None:
-        parent, rest = skeleton.parent, skeleton.rest_T
+        parent, rest, order = skeleton.parent, skeleton.rest_T, skeleton.order
         n = skeleton.n_bones
+        self.pos = np.argsort(order)  # pos[j]: place of bone j in the parents-first order
         has = parent >= 0
-        self.n = n
-        self.offset = rest.copy()
-        self.offset[has] = rigid_inverse(rest[parent[has]]) @ rest[has]
-        self.rounds = []
-        anc = parent.copy()
-        live = np.flatnonzero(anc >= 0)
-        while live.size:
-            self.rounds.append((live, anc[live]))
-            anc[live] = anc[anc[live]]
-            live = live[anc[live] >= 0]
-        below = np.eye(n)
-        for i in skeleton.order.tolist():  # parents first: a bone inherits its parent's ancestry
+        offset = rest.copy()
+        offset[has] = rigid_inverse(rest[parent[has]]) @ rest[has]
+        self.bone_of_q = np.repeat(order, 3)
+        v = np.tile([0, 1, 2], n)
+        self.angle_of_q = 3 * self.bone_of_q + (2 - v)  # virtual joint -> entry of the stacked pose
+        self.q_of_angle = np.argsort(self.angle_of_q)
+        self.z_axis = v == 1
+        first = v == 0
+        vparent = np.arange(3 * n) - 1
+        up = parent[self.bone_of_q[first]]
+        vparent[first] = np.where(up >= 0, 3 * self.pos[np.maximum(up, 0)] + 2, -1)
+        parts = _PARTS[self.z_axis.astype(int)]  # (3n, 3, 4, 4)
+        parts[first] = offset[self.bone_of_q[first]][:, None] @ parts[first]
+        self.A0, self.A1, self.A2 = (np.ascontiguousarray(parts[:, i]) for i in range(3))
+        self.jumps, self.levels = _schedules(vparent)
+        below = np.eye(n)  # below[k, j] = 1 when j is k or an ancestor of k
+        for i in order.tolist():
             if parent[i] >= 0:
                 below[i] += below[parent[i]]
         self.below = below
-        self.lo, self.hi = skeleton.xzx_min, skeleton.xzx_max
-        self.length = skeleton.length
 
-    def frames(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Posed canonical frames ``F = T · rest_T`` of every bone: a (..., n, 3) degrees.
+    def theta(self, a: np.ndarray) -> np.ndarray:
+        """Stacked poses (..., 3n) in degrees -> virtual-joint angles (..., 3n) in radians."""
+        return a[..., self.angle_of_q] * _DEG
 
-        returns  F (..., n, 4, 4), and cos, sin of the angles (..., n, 3) for :meth:`axes`
+    def pose(self, theta: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`theta`: (..., 3n) radians -> stacked poses (..., 3n) in degrees."""
+        return theta[..., self.q_of_angle] / _DEG
+
+
+_STRUCTURES: dict[int, tuple[Skeleton, _Structure]] = {}
+
+
+def _structure(skeleton: Skeleton) -> _Structure:
+    """The skeleton's :class:`_Structure`, cached while the skeleton (or a copy) is in use.
+
+    Keyed on the ``parent`` array: the Skeleton constructor makes it afresh, it is read-only, and
+    copies share it (with ``rest_T`` and the lengths), so equal keys mean an equal structure.
+    """
+    key = id(skeleton.parent)
+    hit = _STRUCTURES.get(key)
+    if hit is not None and hit[0].parent is skeleton.parent and hit[0].rest_T is skeleton.rest_T:
+        return hit[1]
+    if len(_STRUCTURES) >= 16:
+        _STRUCTURES.pop(next(iter(_STRUCTURES)))
+    # Holding the skeleton keeps its parent array, so the id cannot be reused while the entry lives.
+    _STRUCTURES[key] = (skeleton, _Structure(skeleton))
+    return _STRUCTURES[key][1]
+
+
+class _Chain:
+    """A skeleton and a set of end-effector items, prepared once for many fast evaluations.
+
+    Works on ``theta``: the pose as virtual-joint angles in radians, ``(..., 3n)`` in the order of
+    :class:`_Structure` (see :meth:`theta`).  No input checks: callers validate at their boundary.
+
+    items    (m,) bones and (m, 4) homogeneous canonical points (w = 1, e.g. tips) or
+             directions (w = 0, e.g. the bone's x-axis) whose posed values are differentiated
+    col_q    virtual joints to differentiate (default all, in the stacked pose's order)
+    scale    (m,) factor on each item's Jacobian rows (the solver's sqrt weights); default 1
+    """
+
+    def __init__(
+        self,
+        skeleton: Skeleton,
+        bones: np.ndarray,
+        local: np.ndarray,
+        col_q: np.ndarray | None = None,
+        scale: np.ndarray | None = None,
+    ) -> None:
+        st = self.structure = _structure(skeleton)
+        col_q = st.q_of_angle if col_q is None else col_q
+        self.col_q = col_q
+        self.col_skew = _SKEW[st.z_axis[col_q].astype(int)]
+        self.item_q = 3 * st.pos[bones] + 2
+        self.local = local[:, :, None]
+        self.lever_w = None if (local[:, 3] == 1).all() else local[:, 3, None]
+        mask = -st.below[bones][:, st.bone_of_q[col_q]].T  # (nc, m); negative: see jacobian()
+        if scale is not None:
+            mask = mask * scale
+        self.mask = mask[:, :, None]  # (nc, m, 1)
+
+    def frames(self, theta: np.ndarray) -> np.ndarray:
+        """Posed frames of every virtual joint: theta (..., 3n) radians -> (..., 3n, 4, 4).
+
+        Composed by pointer jumping (log2(depth) batched matmuls) for one or a few poses, level by
+        level (depth matmuls, less arithmetic) for batches.
         """
-        rad = a * _DEG
-        c, s = np.cos(rad), np.sin(rad)
-        F = self.offset @ _homogeneous(_rotation_from_cos_sin(c, s))
-        for live, anc in self.rounds:
+        st = self.structure
+        F = st.A0 + np.cos(theta)[..., None, None] * st.A1 + np.sin(theta)[..., None, None] * st.A2
+        rounds = st.levels if theta.ndim > 1 and theta.shape[0] >= _BATCH_LEVELS else st.jumps
+        for live, anc in rounds:
             F[..., live, :, :] = F[..., anc, :, :] @ F[..., live, :, :]
-        return F, c, s
+        return F
 
-    def axes(self, F: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """World rotation axes: (..., n, 3 angles, 3 coordinates), unit vectors ``w_jd``."""
-        U = np.zeros(c.shape[:-1] + (3, 3))  # rows: u1, u2, u3 in the bone's posed frame
-        U[..., 0, 0] = 1.0
-        U[..., 1, 1] = s[..., 0]
-        U[..., 1, 2] = c[..., 0]
-        U[..., 2, 0] = c[..., 1]
-        U[..., 2, 1] = -s[..., 1] * c[..., 0]
-        U[..., 2, 2] = s[..., 1] * s[..., 0]
-        return U @ np.swapaxes(F[..., :3, :3], -1, -2)
+    def points(self, F: np.ndarray) -> np.ndarray:
+        """Posed items ``F_bone · local``: (..., m, 3)."""
+        return (F[..., self.item_q, :3, :] @ self.local)[..., 0]
 
-    @staticmethod
-    def points(F: np.ndarray, bones: np.ndarray, local: np.ndarray) -> np.ndarray:
-        """Posed ``F[bones] · local``: local (m, 4) homogeneous (w = 1 points, w = 0 directions) -> (..., m, 3)."""
-        return (F[..., bones, :3, :] @ local[:, :, None])[..., 0]
+    def jacobian(self, F: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Transposed Jacobian per radian: (..., nc, m, 3), entry [j, i, c] = ∂p[i, c] / ∂θ[col_q[j]].
 
-    def jacobian(self, F: np.ndarray, W: np.ndarray, bones: np.ndarray, local: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """d p / d a per radian for the items of :meth:`points`: (..., m, 3, n, 3).
-
-        Points (``local[:, 3] = 1``) swing about each joint's tail; directions (``local[:, 3] = 0``)
-        only turn, so they use the axis alone.
+        Column j turns about the world axis w (a column of its joint's frame) through the joint's
+        position t, so a point moves by w × (p - t) and a direction by w × p.  With W the cross
+        matrix of w, (w × l)ᵀ = lᵀ Wᵀ = -lᵀ W: the sign sits in ``mask``.
         """
-        lever = p[..., :, None, :] - local[:, 3, None, None] * F[..., None, :, :3, 3]  # (..., m, n, 3)
-        J = np.cross(W[..., None, :, :, :], lever[..., :, :, None, :])  # (..., m, n, d, c)
-        J *= self.below[bones][:, :, None, None]
-        return np.moveaxis(J, -1, -3)
+        G = F[..., self.col_q, :3, :]  # (..., nc, 3, 4)
+        R = G[..., :3]
+        W = R @ self.col_skew @ np.swapaxes(R, -1, -2)  # cross matrix of w = R e_axis
+        t = G[..., None, :, 3]  # (..., nc, 1, 3)
+        lever = p[..., None, :, :] - (t if self.lever_w is None else t * self.lever_w)  # (..., nc, m, 3)
+        return (lever @ W) * self.mask
 
 
-def _homogeneous(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotations -> (..., 4, 4) transforms with zero translation."""
-    M = np.zeros(R.shape[:-2] + (4, 4))
-    M[..., :3, :3] = R
-    M[..., 3, 3] = 1.0
-    return M
+def _schedules(parent: np.ndarray) -> tuple[list, list]:
+    """Two ways to compose a forest's transforms, as rounds (nodes, the nodes they multiply in).
+
+    jumps   pointer jumping: after round r every node holds the product of its 2^r nearest
+            ancestors (log2(depth) rounds, each over most nodes)
+    levels  one round per depth, each node times its finished parent (depth rounds, n products)
+    Rounds are plain slices or ints where the indices allow (a chain), fancy indices otherwise.
+    """
+    jumps = []
+    anc = parent.copy()
+    live = np.flatnonzero(anc >= 0)
+    while live.size:
+        jumps.append(_as_slices(live, anc[live]))
+        anc[live] = anc[anc[live]]
+        live = live[anc[live] >= 0]
+    depth = np.zeros(parent.size, dtype=np.int64)
+    for q in range(parent.size):  # parents come first
+        if parent[q] >= 0:
+            depth[q] = depth[parent[q]] + 1
+    levels = [_as_slices(np.flatnonzero(depth == d), parent[depth == d]) for d in range(1, depth.max(initial=0) + 1)]
+    return jumps, levels
+
+
+def _as_slices(live: np.ndarray, anc: np.ndarray) -> tuple[object, object]:
+    if live.size == 1:
+        return int(live[0]), int(anc[0])
+    if (np.diff(live) == 1).all() and (np.diff(anc) == 1).all():
+        return slice(int(live[0]), int(live[-1]) + 1), slice(int(anc[0]), int(anc[-1]) + 1)
+    return live, anc
 
 
 def _tip_items(skeleton: Skeleton, b: np.ndarray) -> np.ndarray:
@@ -130,11 +224,10 @@ def kinematics_jacobian(skeleton: Skeleton, b: ArrayLike, method: str = "analyti
     b = as_index_array(b, "b", skeleton.n_bones)
     n = skeleton.n_bones
     if method == "analytic":
-        chain = _Chain(skeleton)
-        F, c, s = chain.frames(skeleton.xzx)
-        local = _tip_items(skeleton, b)
-        J = chain.jacobian(F, chain.axes(F, c, s), b, local, chain.points(F, b, local))
-        return J.reshape(3 * b.size, 3 * n) * _DEG
+        chain = _Chain(skeleton, b, _tip_items(skeleton, b))
+        F = chain.frames(chain.structure.theta(skeleton.xzx.ravel()))
+        Jt = chain.jacobian(F, chain.points(F))  # (3n, k, 3) per radian
+        return Jt.reshape(3 * n, 3 * b.size).T * _DEG
     if method == "fd":
         a = skeleton.xzx.ravel()
         poses = np.concatenate([a[None], a + FD_STEP * np.eye(3 * n)]).reshape(-1, n, 3)

@@ -52,19 +52,10 @@ def euler_angles_to_rotation(xzx: ArrayLike) -> np.ndarray:
     returns  (..., 3, 3) rotation matrices
     """
     a = np.deg2rad(as_array(xzx, "xzx", ("...", 3)))
-    return _rotation_from_cos_sin(np.cos(a), np.sin(a))
-
-
-def _rotation_from_cos_sin(c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """``Rx(θ3) · Rz(θ2) · Rx(θ1)`` from ``c = cos θ``, ``s = sin θ`` ((..., 3) each), unvalidated.
-
-    Split out so that IK solvers, which already hold the cosines for their Jacobians, can skip
-    the boundary checks inside their iterations.
-    """
-    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
-    s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
+    c1, c2, c3 = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
+    s1, s2, s3 = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
     # Closed form of the product: one pass instead of two batched 3x3 matmuls.
-    R = np.empty(c.shape[:-1] + (3, 3))
+    R = np.empty(a.shape[:-1] + (3, 3))
     R[..., 0, 0] = c2
     R[..., 0, 1] = -s2 * c1
     R[..., 0, 2] = s2 * s1

@@ -37,7 +37,10 @@ def test_analytic_jacobian_matches_central_differences(skel, seed):
 def test_analytic_and_fd_jacobians_agree(skel, seed):
     b = some_bones(skel, seed)
     Ja, Jf = kl.kinematics_jacobian(skel, b), kl.kinematics_jacobian(skel, b, method="fd")
-    assert np.abs(Ja - Jf).max() <= 1e-6 * np.abs(Ja).max()
+    # Relative to J's natural scale: a lever as long as the tips are far from the origin, per degree
+    # (forward differences at h = 1e-7 lose digits in proportion to |x| / h).
+    scale = np.abs(Ja).max() + np.abs(kl.tips(skel, b)).max() * np.pi / 180
+    assert np.abs(Ja - Jf).max() <= 1e-6 * scale
 
 
 @settings(max_examples=20, deadline=None)
