@@ -355,6 +355,9 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
             if not run.size:
                 break
             x, F, p, r, E, gap = state
+        if nf == 0:  # every joint is pinned: nothing can move
+            retire(np.ones(run.size, dtype=bool), _STATIONARY)
+            break
         it += 1
         if lin is None:
             Jt = chain.jacobian(F, p).reshape(len(x), nf, m3)  # per radian, rows weighted

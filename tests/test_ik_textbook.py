@@ -166,3 +166,14 @@ def test_bad_inputs_name_the_field():
         kl.projected_gradient_descent(f, grad_f, proj, -1, np.zeros(12))
     with pytest.raises(kl.KinlabValueError, match=r"z.*NaN"):
         kl.projected_gradient_descent(f, grad_f, proj, 5, np.full(12, np.nan))
+
+
+def test_structure_cache_tells_skeletons_apart():
+    # Two skeletons built on the very same rest_T array but with different parents (and a posed
+    # copy of the first) must each get their own Jacobian.
+    a = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    b = kl.Skeleton([-1, -1], a.rest_T, a.length)
+    assert b.rest_T is a.rest_T
+    posed = a.at([[10, 20, 30], [40, 50, 60]])
+    for skel in (a, b, posed, a, b):
+        np.testing.assert_allclose(kl.kinematics_jacobian(skel, [1]), central_jacobian(skel, [1]), atol=1e-8)
