@@ -40,7 +40,10 @@ def _rotation_parts(axis: int) -> np.ndarray:
 
 
 _PARTS = np.stack([_rotation_parts(0), _rotation_parts(2)])  # about x, about z
-_SKEW = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], float)  # e_x×, e_z×
+# Cross matrix [w]× as a gather from a 4x4 frame whose column ``axis`` holds w (entry 12, the
+# frame's bottom-left, is always 0) and a sign pattern: [w]× = frame.flat[_CROSS[axis]] * _CROSS_SIGN.
+_CROSS = np.array([[[12, 8 + a, 4 + a], [8 + a, 12, a], [4 + a, a, 12]] for a in range(3)])
+_CROSS_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
 _BATCH_LEVELS = 16  # from this many poses on, compose level by level (less work, more numpy calls)
 
 
@@ -132,7 +135,8 @@ class _Chain:
         st = self.structure = _structure(skeleton)
         col_q = st.q_of_angle if col_q is None else col_q
         self.col_q = col_q
-        self.col_skew = _SKEW[st.z_axis[col_q].astype(int)]
+        self.col_cross = 16 * col_q[:, None, None] + _CROSS[np.where(st.z_axis[col_q], 2, 0)]  # (nc, 3, 3)
+        self.col_tail = 16 * col_q[:, None, None] + np.array([3, 7, 11])  # (nc, 1, 3): frame translations
         self.item_q = 3 * st.pos[bones] + 2
         self.local = local[:, :, None]
         self.lever_w = None if (local[:, 3] == 1).all() else local[:, 3, None]
@@ -163,12 +167,11 @@ class _Chain:
 
         Column j turns about the world axis w (a column of its joint's frame) through the joint's
         position t, so a point moves by w × (p - t) and a direction by w × p.  With W the cross
-        matrix of w, (w × l)ᵀ = lᵀ Wᵀ = -lᵀ W: the sign sits in ``mask``.
+        matrix of w, (w × l)ᵀ = lᵀ Wᵀ = -lᵀ W: the sign sits in ``mask``.  F must be contiguous.
         """
-        G = F[..., self.col_q, :3, :]  # (..., nc, 3, 4)
-        R = G[..., :3]
-        W = R @ self.col_skew @ np.swapaxes(R, -1, -2)  # cross matrix of w = R e_axis
-        t = G[..., None, :, 3]  # (..., nc, 1, 3)
+        flat = F.reshape(F.shape[:-3] + (-1,))
+        W = flat[..., self.col_cross] * _CROSS_SIGN  # (..., nc, 3, 3)
+        t = flat[..., self.col_tail]  # (..., nc, 1, 3)
         lever = p[..., None, :, :] - (t if self.lever_w is None else t * self.lever_w)  # (..., nc, m, 3)
         return (lever @ W) * self.mask
 
