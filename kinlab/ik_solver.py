@@ -35,6 +35,7 @@ Callback = Callable[[int, np.ndarray, "float | np.ndarray"], object]
 _TAU = 1.0  # first damping, relative to the largest diagonal entry of JᵀJ
 _MAX_TURN = 0.35  # radians: a step is scaled down so that no joint turns more than this
 _FTOL = 1e-10  # stalled: an accepted step lowered E by less than this fraction of E
+_DOWN = 0.3  # damping factor after an accepted step
 _MU_MAX = 1e30  # stalled: the damping grew so large that no step lowers E
 _REACHED, _STATIONARY, _MAX_ITERS = 0, 1, 2
 _REASONS = np.array(["reached", "stationary", "max_iters"])
@@ -387,24 +388,24 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
         else:
             delta = -(Jt @ np.linalg.solve(M, r[..., None]))[..., 0]
         big = np.abs(delta).max(axis=1)
-        delta *= np.minimum(1.0, _MAX_TURN / np.maximum(big, 1e-300))[:, None]
+        cap = big > _MAX_TURN
+        if cap.any():
+            delta[cap] *= (_MAX_TURN / big[cap])[:, None]
         x_try = np.minimum(np.maximum(x + delta, lo), hi)
-        step = x_try - x
-        Js = (step[:, None, :] @ Jt)[:, 0]
-        pred = -2 * np.einsum("if,if->i", g, step) - np.einsum("im,im->i", Js, Js)
-        if lam:
-            pred -= lam * np.einsum("if,if->i", step, step)
         trial = evaluate(x_try, target)
         E2 = trial[4]
         accept = E2 < E
-        rho = (E - E2) / np.where(pred > 0, pred, np.inf)
-        mu = np.where(accept, mu * np.maximum(1 / 3, 1 - (2 * rho - 1) ** 3), mu * nu)
+        # Halve the damping on success (Gauss-Newton near a solution), raise it ever faster on failure.
+        mu = mu * np.where(accept, _DOWN, nu)
         nu = np.where(accept, 2.0, 2 * nu)
         stalled = (accept & (E - E2 <= _FTOL * E)) | (big == 0) | (mu > _MU_MAX)
         if accept.all():
             state, lin = trial, None
         elif accept.any():
-            state = [_where(accept, t, s) for t, s in zip(trial, state, strict=True)]
+            back = ~accept  # usually few: copy their old rows into the trial arrays
+            for t, s in zip(trial, state, strict=True):
+                t[back] = s[back]
+            state = trial
             lin = None
         if report is not None:
             out_x[run], out_E[run] = state[0], state[4]
@@ -439,8 +440,3 @@ def _result(prob: _Problem, x, pts, energy, iterations, why) -> IKResult:
         converged=why != _MAX_ITERS,
         reason=_REASONS[why],
     )
-
-
-def _where(mask: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
-    """Per problem (first axis): ``new`` where ``mask``, else ``old``."""
-    return np.where(mask.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)

@@ -44,7 +44,7 @@ _PARTS = np.stack([_rotation_parts(0), _rotation_parts(2)])  # about x, about z
 # frame's bottom-left, is always 0) and a sign pattern: [w]× = frame.flat[_CROSS[axis]] * _CROSS_SIGN.
 _CROSS = np.array([[[12, 8 + a, 4 + a], [8 + a, 12, a], [4 + a, a, 12]] for a in range(3)])
 _CROSS_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
-_BATCH_LEVELS = 16  # from this many poses on, compose level by level (less work, more numpy calls)
+_BATCH_LEVELS = 48  # from this many poses on, compose level by level (fewer flops, more numpy calls)
 
 
 class _Structure:
@@ -76,7 +76,15 @@ class _Structure:
         parts = _PARTS[self.z_axis.astype(int)]  # (3n, 3, 4, 4)
         parts[first] = offset[self.bone_of_q[first]][:, None] @ parts[first]
         self.A0, self.A1, self.A2 = (np.ascontiguousarray(parts[:, i]) for i in range(3))
-        self.jumps, self.levels = _schedules(vparent)
+        self.jumps, levels = _schedules(vparent)
+        # Level by level, a joint's frame is its base (the parent's frame, times the rest offset
+        # for a bone's first joint) with two columns turned: j, k = 1, 2 about x and 0, 1 about z.
+        self.levels = []
+        for live, anc in levels:
+            q = np.arange(3 * n)[live]
+            j, k = (0, 1) if self.z_axis[q].all() else (1, 2)
+            off = offset[self.bone_of_q[q]] if first[q].all() else None
+            self.levels.append((live, anc, j, k, off))
         below = np.eye(n)  # below[k, j] = 1 when j is k or an ancestor of k
         for i in order.tolist():
             if parent[i] >= 0:
@@ -152,10 +160,29 @@ class _Chain:
         level (depth matmuls, less arithmetic) for batches.
         """
         st = self.structure
+        if theta.ndim > 1 and theta.shape[0] >= _BATCH_LEVELS:
+            return self._frames_by_level(theta)
         F = st.A0 + np.cos(theta)[..., None, None] * st.A1 + np.sin(theta)[..., None, None] * st.A2
-        rounds = st.levels if theta.ndim > 1 and theta.shape[0] >= _BATCH_LEVELS else st.jumps
-        for live, anc in rounds:
+        for live, anc in st.jumps:
             F[..., live, :, :] = F[..., anc, :, :] @ F[..., live, :, :]
+        return F
+
+    def _frames_by_level(self, theta: np.ndarray) -> np.ndarray:
+        """:meth:`frames` for a batch (A, 3n): one round per depth, turning two columns per joint."""
+        st = self.structure
+        c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+        F = np.zeros(theta.shape + (4, 4))
+        F[..., 3, 3] = 1.0
+        for live, anc, j, k, off in st.levels:
+            if anc is None:
+                base = np.broadcast_to(off, F[:, live].shape)
+            else:
+                base = F[:, anc] if off is None else F[:, anc] @ off
+            bj, bk = base[..., :3, j : j + 1], base[..., :3, k : k + 1]  # slices keep `live` the only fancy index
+            cl, sl = c[:, live], s[:, live]
+            F[:, live, :3] = base[..., :3, :]
+            F[:, live, :3, j : j + 1] = cl * bj + sl * bk
+            F[:, live, :3, k : k + 1] = cl * bk - sl * bj
         return F
 
     def points(self, F: np.ndarray) -> np.ndarray:
@@ -181,7 +208,7 @@ def _schedules(parent: np.ndarray) -> tuple[list, list]:
 
     jumps   pointer jumping: after round r every node holds the product of its 2^r nearest
             ancestors (log2(depth) rounds, each over most nodes)
-    levels  one round per depth, each node times its finished parent (depth rounds, n products)
+    levels  one round per depth (roots first, with no parent), each node times its finished parent
     Rounds are plain slices or ints where the indices allow (a chain), fancy indices otherwise.
     """
     jumps = []
@@ -195,7 +222,10 @@ def _schedules(parent: np.ndarray) -> tuple[list, list]:
     for q in range(parent.size):  # parents come first
         if parent[q] >= 0:
             depth[q] = depth[parent[q]] + 1
-    levels = [_as_slices(np.flatnonzero(depth == d), parent[depth == d]) for d in range(1, depth.max(initial=0) + 1)]
+    levels = []
+    for d in range(depth.max(initial=-1) + 1):
+        live = np.flatnonzero(depth == d)
+        levels.append(_as_slices(live, parent[live]) if d else (_as_slices(live, live)[0], None))
     return jumps, levels
 
 
