@@ -252,8 +252,7 @@ class _Problem:
                 raise ShapeError(f"a0: expected shape {want}, got {a.shape}")
         lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
         st = _structure(skeleton)
-        q_lo, q_hi = st.theta(lo), st.theta(hi)
-        free_q = np.flatnonzero(q_lo < q_hi)
+        free_q = st.free_q
         self.chain = _Chain(skeleton, item_bone, np.concatenate([it[0] for it in items]), free_q, self.sqrt_w)
         theta0 = np.broadcast_to(st.theta(np.clip(start, lo, hi)), (B, 3 * n))
         self.limits = skeleton.xzx_min, skeleton.xzx_max
@@ -261,7 +260,7 @@ class _Problem:
         self.free_q = free_q
         self.pinned = theta0[:1].copy()  # pinned joints keep these angles (lo == hi there)
         self.x0 = np.ascontiguousarray(theta0[:, free_q])
-        self.lo, self.hi = q_lo[free_q], q_hi[free_q]
+        self.lo, self.hi = st.q_lo[free_q], st.q_hi[free_q]
         self.bones, self.n, self.k, self.B = bones, n, k, B
 
     def theta(self, x: np.ndarray) -> np.ndarray:

@@ -90,6 +90,9 @@ class _Structure:
             if parent[i] >= 0:
                 below[i] += below[parent[i]]
         self.below = below
+        # Joint limits in the same order, radians; joints with equal limits are pinned.
+        self.q_lo, self.q_hi = (self.theta(lim.ravel()) for lim in (skeleton.xzx_min, skeleton.xzx_max))
+        self.free_q = np.flatnonzero(self.q_lo < self.q_hi)
 
     def theta(self, a: np.ndarray) -> np.ndarray:
         """Stacked poses (..., 3n) in degrees -> virtual-joint angles (..., 3n) in radians."""
@@ -107,7 +110,8 @@ def _structure(skeleton: Skeleton) -> _Structure:
     """The skeleton's :class:`_Structure`, cached while the skeleton (or a copy) is in use.
 
     Keyed on the ``parent`` array: the Skeleton constructor makes it afresh, it is read-only, and
-    copies share it (with ``rest_T`` and the lengths), so equal keys mean an equal structure.
+    copies share it (with ``rest_T``, the lengths and the limits), so equal keys mean an equal
+    structure.
     """
     key = id(skeleton.parent)
     hit = _STRUCTURES.get(key)
