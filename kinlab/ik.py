@@ -64,13 +64,25 @@ def end_effectors_objective_and_gradient(
             raise ShapeError(f"a: expected the stacked pose of shape ({3 * n},), got {a.shape}")
         return a
 
+    last: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}  # the latest pose's frames and tips
+
+    def posed(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # PGD and the line search ask about the same pose several times (f(z), then grad_f(z)
+        # at the accepted step): remember the last one.
+        a = pose(a)
+        key = a.tobytes()
+        if key not in last:
+            F = chain.frames(chain.structure.theta(a))
+            last.clear()
+            last[key] = F, chain.points(F)
+        return last[key]
+
     def f(a: np.ndarray) -> float:
-        d = chain.points(chain.frames(chain.structure.theta(pose(a)))) - goal
+        d = posed(a)[1] - goal
         return float(np.einsum("kc,kc->", d, d))
 
     def grad_f(a: np.ndarray) -> np.ndarray:
-        F = chain.frames(chain.structure.theta(pose(a)))
-        x = chain.points(F)
+        F, x = posed(a)
         Jt = chain.jacobian(F, x)  # (3n, k, 3) per radian
         return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * _DEG
 

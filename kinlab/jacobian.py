@@ -128,7 +128,8 @@ class _Chain:
     """A skeleton and a set of end-effector items, prepared once for many fast evaluations.
 
     Works on ``theta``: the pose as virtual-joint angles in radians, ``(..., 3n)`` in the order of
-    :class:`_Structure` (see :meth:`theta`).  No input checks: callers validate at their boundary.
+    :class:`_Structure` (see :meth:`_Structure.theta`).  No input checks: callers validate at their
+    boundary.
 
     items    (m,) bones and (m, 4) homogeneous canonical points (w = 1, e.g. tips) or
              directions (w = 0, e.g. the bone's x-axis) whose posed values are differentiated
