@@ -198,8 +198,10 @@ class _Problem:
                 raise ShapeError(f"targets: expected shape ({k}, 3) (one per bone in {bones.tolist()}), got {x.shape}")
             x = x.reshape(1, k, 3)
         B = x.shape[0]
-        w = np.ones(k) if weights is None else as_array(weights, "weights", (k,))
-        _nonneg(w, "weights")
+        w = np.ones(k)
+        if weights is not None:
+            w = as_array(weights, "weights", (k,))
+            _nonneg(w, "weights")
 
         items = [(_tip_items(skeleton, bones), w, x)]  # (local (k, 4), weights (k,), targets (B, k, 3))
         self.orientation = None
@@ -234,10 +236,16 @@ class _Problem:
                 for axis in range(3):
                     items.append((np.eye(4)[[axis] * k], v, o[..., :, axis]))
                 self.orientation = ("rotation", o)
-        item_bone = np.concatenate([bones] * len(items))
-        self.sqrt_w = np.sqrt(np.concatenate([it[1] for it in items]))
-        self.target = np.concatenate([np.broadcast_to(it[2], (B, k, 3)) for it in items], axis=1)
-        self.checked = self.sqrt_w > 0  # the items that must be within tol for "reached"
+        if len(items) == 1:  # positions only (the common case: skip the concatenations)
+            item_bone, local, self.sqrt_w, self.target = bones, items[0][0], np.sqrt(w), x
+        else:
+            item_bone = np.concatenate([bones] * len(items))
+            local = np.concatenate([it[0] for it in items])
+            self.sqrt_w = np.sqrt(np.concatenate([it[1] for it in items]))
+            self.target = np.concatenate([np.broadcast_to(it[2], (B, k, 3)) for it in items], axis=1)
+        checked = self.sqrt_w > 0  # the items that must be within tol for "reached"
+        self.checked = None if checked.all() else checked
+        self.weighted = bool((self.sqrt_w != 1).any())
 
         if a0 is None:
             start = skeleton.xzx.reshape(1, 3 * n)
@@ -253,7 +261,7 @@ class _Problem:
         lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
         st = _structure(skeleton)
         free_q = st.free_q
-        self.chain = _Chain(skeleton, item_bone, np.concatenate([it[0] for it in items]), free_q, self.sqrt_w)
+        self.chain = _Chain(skeleton, item_bone, local, free_q, self.sqrt_w if self.weighted else None)
         theta0 = np.broadcast_to(st.theta(np.clip(start, lo, hi)), (B, 3 * n))
         self.limits = skeleton.xzx_min, skeleton.xzx_max
         self.all_free = free_q.size == 3 * n
@@ -307,8 +315,7 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
     dual = m3 < nf  # solve the smaller of the (3m)² and nf² systems
     eye = np.eye(min(m3, nf))
     tol2 = tol * tol
-    weighted = not (sw == 1).all()
-    checked = None if prob.checked.all() else prob.checked
+    weighted, checked = prob.weighted, prob.checked
 
     def evaluate(x, target):
         F = chain.frames(prob.theta(x))
