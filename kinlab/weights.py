@@ -1,0 +1,596 @@
+"""Skinning weights: automatic weights from a mesh and a skeleton, and weight-painting operations.
+
+Columns.  ``W`` is ``(n_vertices, skeleton.n_weights)``; column ``w`` belongs to the bone ``i``
+with ``skeleton.weight_index[i] == w``.  Bones with ``weight_index == -1`` get no column and are
+ignored (they neither attract weight nor occlude).  A column no bone uses stays zero.
+:func:`bone_columns` turns bone indices or names into columns.
+
+Automatic weights (:func:`automatic_weights`), in the rest pose:
+
+- ``"heat"``: bone heat (Baran & Popović 2007).  Per weighted bone ``i`` solve
+  ``(-L + M H) w_i = M H p_i`` with ``L`` the cotangent Laplacian, ``M`` the lumped (barycentric)
+  mass matrix, ``H_jj = k_j / d_j²`` where ``d_j`` is the distance from vertex ``j`` to the nearest
+  bone segment *visible* from it (the straight segment to its closest point crosses no triangle of
+  the vertex's own connected component) and ``k_j`` the number of bones tied at that distance, and
+  ``p_ij = 1/k_j`` for those bones.  One sparse LU factorisation serves every bone.  The result is
+  invariant to rigid motion and uniform scaling of mesh and skeleton together.
+- ``"envelope"``: ``w_i ∝ (d_min / d_i)^power`` with ``d_i`` the distance to bone ``i``'s segment:
+  fast, ~1 along a bone, blending across its joints; ignores the surface.
+
+Post-processing: :func:`normalize`, :func:`prune`, :func:`smooth`, :func:`paint`.  Each takes
+``locked``, columns that it never changes.  **Renormalisation with locked columns**: only the
+unlocked entries of a row are rescaled, by the one factor that makes the row sum to 1, i.e. to
+``1 - (sum of the row's locked weights)``.  If the locked weights already sum to 1 or more, the
+unlocked entries become 0 (the row keeps its locked sum).  A row whose unlocked entries are all
+zero while its locked ones sum to less than 1 cannot be normalised: it is left as it is and a
+:class:`KinlabWarning` counts such rows.  Dense input gives dense output, scipy sparse gives CSR.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
+
+from ._validate import as_array, as_index_array
+from .errors import KinlabValueError, KinlabWarning, ShapeError, WeightsError
+from .kinematics import tails, tips
+from .skeleton import Skeleton
+from .splines import smoothstep
+
+__all__ = [
+    "automatic_weights",
+    "bone_columns",
+    "cotangent_laplacian",
+    "normalize",
+    "paint",
+    "prune",
+    "smooth",
+]
+
+METHODS = ("heat", "envelope")
+FALLOFFS = ("smooth", "linear", "constant")
+
+# A triangle is degenerate when |e1 x e2| <= _FLAT · (longest edge)²: its angles are then too close
+# to 0 or 180 degrees for a cotangent to mean anything.  Relative, so invariant to scale.
+_FLAT = 1e-10
+_TIE = 1e-6  # bones within this relative distance of the nearest one share its heat
+_CELL = 1.0  # grid cell size over the median triangle extent (see _Occlusion)
+
+
+def automatic_weights(
+    V: ArrayLike,
+    F: ArrayLike,
+    skeleton: Skeleton,
+    method: str = "heat",
+    *,
+    sparse: bool = False,
+    visibility: bool = True,
+    power: float = 8.0,
+    threshold: float = 1e-4,
+) -> np.ndarray | sp.csr_matrix:
+    """Skinning weights for the rest mesh ``(V, F)`` and the skeleton in its rest pose.
+
+    V           (nv, 3) rest vertex positions
+    F           (nf, 3) triangle vertex indices; several components, holes and non-manifold
+                edges are fine; zero-area triangles are left out (with a KinlabWarning)
+    skeleton    bones with ``weight_index >= 0`` get columns (see the module docstring)
+    method      "heat" (bone heat diffusion) or "envelope" (distance-to-segment falloff)
+    sparse      return a scipy CSR matrix (``linear_blend_skinning`` takes it as it is)
+    visibility  heat only: a bone heats a vertex only if visible from it (False: nearest bone)
+    power       envelope falloff exponent (also used where heat falls back to the envelope)
+    threshold   weights below it are set to 0 and rows renormalised (keeps the result sparse)
+    returns     (nv, skeleton.n_weights), non-negative, rows summing to 1
+
+    Heat falls back to envelope weights, with a KinlabWarning, on a connected component from
+    none of whose vertices any bone is visible (its heat system would be singular); vertices in
+    no (non-degenerate) triangle get envelope weights silently.
+    """
+    V, F = _check_mesh(V, F)
+    if method not in METHODS:
+        raise KinlabValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    if not isinstance(skeleton, Skeleton):
+        raise KinlabValueError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
+    cols = np.flatnonzero(skeleton.weight_index >= 0)
+    if cols.size == 0:
+        raise WeightsError(
+            f"skeleton: none of its {skeleton.n_bones} bones has weight_index >= 0, so there are no weight "
+            "columns to compute; give the deforming bones a weights column"
+        )
+    if not power > 0:
+        raise KinlabValueError(f"power: expected a positive falloff exponent, got {power}")
+    if not 0 <= threshold < 0.5:
+        raise KinlabValueError(f"threshold: expected a weight in [0, 0.5), got {threshold}")
+    rest = np.broadcast_to(np.eye(4), (skeleton.n_bones, 4, 4))
+    a, b = tails(skeleton, cols, T=rest), tips(skeleton, cols, T=rest)
+    if method == "envelope":
+        w = _envelope(V, a, b, power)
+    else:
+        w = _heat(V, F, a, b, power, visibility)
+    w[(w < threshold) & (w < w.max(axis=1, keepdims=True))] = 0.0  # every row keeps its largest
+    w /= w.sum(axis=1, keepdims=True)
+    W = np.zeros((len(V), skeleton.n_weights))
+    W[:, skeleton.weight_index[cols]] = w
+    return sp.csr_matrix(W) if sparse else W
+
+
+def bone_columns(skeleton: Skeleton, bones: int | str | Sequence[int | str]) -> np.ndarray:
+    """Weights columns of ``bones`` (indices or names): ``skeleton.weight_index[bones]``, (k,) int.
+
+    Raises a WeightsError for a bone with ``weight_index == -1`` (it has no column).
+    """
+    single = isinstance(bones, (int, np.integer, str))
+    items = [bones] if single else list(bones)
+    idx = []
+    for item in items:
+        if isinstance(item, str):
+            if item not in skeleton.names:
+                raise KinlabValueError(f"bones: no bone is named {item!r}; the bones are {list(skeleton.names)}")
+            idx.append(skeleton.names.index(item))
+        else:
+            idx.append(item)
+    idx = as_index_array(np.asarray(idx, dtype=np.int64), "bones", skeleton.n_bones)
+    cols = skeleton.weight_index[idx]
+    if (cols < 0).any():
+        i = int(idx[np.argmax(cols < 0)])
+        raise WeightsError(f"bone {i} ({skeleton.names[i]!r}) has weight_index -1: it has no weights column")
+    return cols.copy()
+
+
+def cotangent_laplacian(V: ArrayLike, F: ArrayLike) -> sp.csr_matrix:
+    """The cotangent Laplacian ``L`` (nv, nv), symmetric, negative semi-definite, ``L @ 1 = 0``.
+
+    ``L[i, j] = ½ Σ cot`` of the angles opposite edge ``ij`` (one per triangle holding it, so
+    boundary and non-manifold edges work), ``L[i, i] = -Σ_j L[i, j]``.  Degenerate triangles
+    (see :func:`automatic_weights`) contribute nothing.  ``-uᵀ L u`` is the Dirichlet energy of
+    the piecewise-linear function with vertex values ``u``.
+    """
+    V, F = _check_mesh(V, F)
+    return _laplacian(V, F[~_degenerate(V, F)])
+
+
+def normalize(W: ArrayLike | sp.spmatrix, locked: ArrayLike | None = None) -> np.ndarray | sp.csr_matrix:
+    """Rows scaled to sum to 1; locked columns unchanged (see the module docstring).
+
+    W        (nv, nw) non-negative weights, dense or sparse
+    locked   (k,) columns never changed
+    returns  like W
+    """
+    W, was_sparse = _dense_weights(W)
+    lock = _lock_mask(locked, W.shape[1])
+    return _like(_renormalize(W, lock), was_sparse)
+
+
+def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = None) -> np.ndarray | sp.csr_matrix:
+    """At most ``k`` influences per vertex (k = 4 for game engines and glTF), renormalised.
+
+    Each row keeps its non-zero locked weights and then its largest unlocked ones up to ``k``
+    in all; the unlocked survivors are renormalised (see the module docstring).  A row with more
+    than ``k`` non-zero locked weights keeps them all (a KinlabWarning says how many such rows).
+
+    W        (nv, nw) non-negative weights, dense or sparse
+    returns  like W; sparse output has at most k stored entries per row
+    """
+    W, was_sparse = _dense_weights(W)
+    k = int(as_array(k, "k", (), dtype=np.int64))
+    if k < 1:
+        raise KinlabValueError(f"k: expected at least 1 influence per vertex, got {k}")
+    lock = _lock_mask(locked, W.shape[1])
+    held = (W > 0) & lock
+    over = held.sum(axis=1) > k
+    if over.any():
+        warnings.warn(
+            f"prune: {int(over.sum())} rows (first: row {int(np.argmax(over))}) have more than k = {k} non-zero "
+            "locked weights; locked weights are never removed, so those rows keep more than k influences",
+            KinlabWarning,
+            stacklevel=2,
+        )
+    if k < W.shape[1]:
+        score = np.where(held, np.inf, W)  # locked non-zero entries first, then by weight
+        top = np.argpartition(-score, k - 1, axis=1)[:, :k]
+        keep = np.zeros(W.shape, bool)
+        np.put_along_axis(keep, top, True, axis=1)
+        W = np.where(keep | held, W, 0.0)
+    W = np.where(W > 0, W, 0.0)
+    return _like(_renormalize(W, lock), was_sparse)
+
+
+def smooth(
+    W: ArrayLike | sp.spmatrix,
+    F: ArrayLike,
+    iterations: int = 3,
+    step: float = 0.5,
+    locked: ArrayLike | None = None,
+) -> np.ndarray | sp.csr_matrix:
+    """A few explicit Laplacian steps ``W ← (1 - step)·W + step·(mean of the neighbours' W)``.
+
+    The uniform (graph) Laplacian of the mesh edges: each step is a convex combination, so
+    weights stay non-negative and rows that summed to 1 still do.  Locked columns are restored
+    after each step and the unlocked ones renormalised (see the module docstring).
+
+    W           (nv, nw) weights, dense or sparse
+    F           (nf, 3) triangles over the same nv vertices
+    iterations  number of steps (>= 0)
+    step        in (0, 1]
+    returns     like W
+    """
+    W, was_sparse = _dense_weights(W)
+    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W's rows")
+    iterations = int(as_array(iterations, "iterations", (), dtype=np.int64))
+    if iterations < 0:
+        raise KinlabValueError(f"iterations: expected a count >= 0, got {iterations}")
+    if not 0 < step <= 1:
+        raise KinlabValueError(f"step: expected a value in (0, 1], got {step}")
+    lock = _lock_mask(locked, W.shape[1])
+    nv = W.shape[0]
+    edges = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    A = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(nv, nv)).tocsr()
+    A = ((A + A.T) > 0).astype(np.float64)
+    A.setdiag(0)
+    A.eliminate_zeros()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    s = np.where(deg > 0, step, 0.0)[:, None]  # isolated vertices keep their weights
+    inv_deg = 1.0 / np.maximum(deg, 1.0)
+    fixed = W[:, lock]
+    for _ in range(iterations):
+        W = (1 - s) * W + s * (A @ W) * inv_deg[:, None]
+        if lock.any():
+            W[:, lock] = fixed
+            W = _renormalize(W, lock)
+    return _like(W, was_sparse)
+
+
+def paint(
+    W: ArrayLike | sp.spmatrix,
+    V: ArrayLike,
+    vertices: ArrayLike,
+    column: int,
+    value: float,
+    *,
+    radius: float = 0.0,
+    falloff: str = "smooth",
+    locked: ArrayLike | None = None,
+) -> np.ndarray | sp.csr_matrix:
+    """A brush stroke: move column ``column`` towards ``value`` on ``vertices`` and around them.
+
+    Each vertex at Euclidean distance ``d`` from the nearest brushed vertex gets strength
+    ``s = f(d / radius)`` (``s = 1`` on ``vertices``, 0 beyond ``radius``; ``f`` is ``falloff``:
+    "smooth" = 1 - smoothstep, "linear", or "constant") and ``W[:, column] ← (1 - s)·W + s·value``.
+    The row's other unlocked columns are then rescaled so that it sums to 1; the painted value is
+    capped at ``1 - (locked sum)``, and raised to it where no other unlocked weight can take the
+    rest (a vertex only ``column`` influences stays fully on it).  Locked columns never change.
+
+    W         (nv, nw) weights; V (nv, 3) rest positions; vertices (m,) indices of the brush set
+    column    the weights column to paint (see :func:`bone_columns`); it must not be locked
+    value     target weight in [0, 1]
+    radius    brush radius in the units of V (>= 0)
+    returns   like W
+    """
+    W, was_sparse = _dense_weights(W)
+    V = as_array(V, "V", (W.shape[0], 3))
+    vertices = as_index_array(vertices, "vertices", W.shape[0])
+    column = int(as_index_array(column, "column", W.shape[1])[0])
+    value = float(as_array(value, "value", ()))
+    if not 0 <= value <= 1:
+        raise KinlabValueError(f"value: expected a weight in [0, 1], got {value}")
+    if not radius >= 0:
+        raise KinlabValueError(f"radius: expected a brush radius >= 0, got {radius}")
+    if falloff not in FALLOFFS:
+        raise KinlabValueError(f"falloff: expected one of {list(FALLOFFS)}, got {falloff!r}")
+    lock = _lock_mask(locked, W.shape[1])
+    if lock[column]:
+        raise WeightsError(f"column {column} is locked; unlock it to paint it")
+    s = np.zeros(W.shape[0])
+    if radius > 0 and vertices.size:
+        d, _ = cKDTree(V[vertices]).query(V, distance_upper_bound=radius)
+        x = np.clip(d / radius, 0.0, 1.0)  # inf (beyond the radius) -> 1
+        s = {"smooth": 1.0 - smoothstep(x), "linear": 1.0 - x, "constant": (x < 1).astype(float)}[falloff]
+    s[vertices] = 1.0
+    rows = np.flatnonzero(s > 0)
+    sub = W[rows].copy()
+    room = np.maximum(1.0 - sub[:, lock].sum(axis=1), 0.0)
+    free = ~lock
+    free[column] = False
+    others = sub[:, free].sum(axis=1)
+    target = np.minimum((1 - s[rows]) * sub[:, column] + s[rows] * value, room)
+    target = np.where(others > 0, target, room)
+    scale = np.divide(room - target, others, out=np.zeros_like(others), where=others > 0)
+    sub[:, free] *= scale[:, None]
+    sub[:, column] = target
+    W = W.copy()
+    W[rows] = sub
+    return _like(W, was_sparse)
+
+
+# --- mesh helpers ------------------------------------------------------------------------------
+
+
+def _check_mesh(V: ArrayLike, F: ArrayLike, what: str = "V") -> tuple[np.ndarray, np.ndarray]:
+    V = as_array(V, "V", (None, 3))
+    F = as_array(F, "F", (None, 3), dtype=np.int64)
+    bad = (F < 0) | (F >= len(V))
+    if bad.any():
+        f, c = (int(i) for i in np.argwhere(bad)[0])
+        raise ShapeError(
+            f"F[{f}] = {F[f].tolist()} refers to vertex {F[f, c]}, but {what} has {len(V)} vertices; "
+            f"expected indices in [0, {len(V)})"
+        )
+    return V, F
+
+
+def _degenerate(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(nf,) True for zero-area triangles (repeated or collinear vertices), relative to their size."""
+    P = V[F]
+    e = P[:, [1, 2, 0]] - P  # edges opposite corners 2, 0, 1
+    area2 = np.linalg.norm(np.cross(e[:, 0], e[:, 1]), axis=1)
+    longest = np.einsum("fec,fec->fe", e, e).max(axis=1)
+    return area2 <= _FLAT * longest
+
+
+def _laplacian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """Cotangent Laplacian of non-degenerate triangles F (see :func:`cotangent_laplacian`)."""
+    nv = len(V)
+    P = V[F]  # (nf, 3 corners, 3)
+    # Corner c's opposite edge joins corners c+1 and c+2; its cotangent is u·v / |u x v|.
+    u = P[:, [1, 2, 0]] - P
+    v = P[:, [2, 0, 1]] - P
+    cot = np.einsum("fcx,fcx->fc", u, v) / np.linalg.norm(np.cross(u, v), axis=2)
+    i, j = F[:, [1, 2, 0]].ravel(), F[:, [2, 0, 1]].ravel()
+    half = 0.5 * cot.ravel()
+    off = sp.coo_matrix((np.concatenate([half, half]), (np.concatenate([i, j]), np.concatenate([j, i]))), (nv, nv))
+    off = off.tocsr()
+    return (off - sp.diags(np.asarray(off.sum(axis=1)).ravel())).tocsr()
+
+
+def _mass(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(nv,) lumped barycentric mass: a third of the area of each triangle at each of its corners."""
+    P = V[F]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    return np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=len(V))
+
+
+def _components(nv: int, F: np.ndarray) -> np.ndarray:
+    """(nv,) connected-component label of every vertex over the triangles F."""
+    edges = F[:, [0, 1, 1, 2]].reshape(-1, 2)
+    A = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(nv, nv))
+    return connected_components(A, directed=False)[1]
+
+
+# --- envelope and heat -------------------------------------------------------------------------
+
+
+def _segment_param(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest points of segments a->b (k, 3) to V (nv, 3): parameters t in [0, 1] and distances, (nv, k)."""
+    ab = b - a
+    ab2 = np.einsum("kc,kc->k", ab, ab)
+    t = (V @ ab.T - np.einsum("kc,kc->k", a, ab)) / np.where(ab2 > 0, ab2, 1.0)
+    t = np.clip(t, 0.0, 1.0)
+    d = np.linalg.norm(V[:, None, :] - (a + t[..., None] * ab), axis=-1)
+    return t, d
+
+
+def _falloff(d: np.ndarray, power: float) -> np.ndarray:
+    """Rows ``(d_min / d)^power`` normalised; bones at distance 0 (or tied) share a row."""
+    dmin = d.min(axis=1, keepdims=True)
+    ratio = np.divide(dmin, d, out=np.ones_like(d), where=d > 0)  # d == 0 only where dmin == 0
+    w = ratio**power
+    w[w < 1e-300] = 0.0
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def _envelope(V: np.ndarray, a: np.ndarray, b: np.ndarray, power: float) -> np.ndarray:
+    return _falloff(_segment_param(V, a, b)[1], power)
+
+
+def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool) -> np.ndarray:
+    nv, k = len(V), len(a)
+    flat = _degenerate(V, F)
+    if flat.any():
+        warnings.warn(
+            f"F: {int(flat.sum())} of {len(F)} triangles have zero area (first: F[{int(np.argmax(flat))}] = "
+            f"{F[np.argmax(flat)].tolist()}); the heat Laplacian leaves them out",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    F = F[~flat]
+    t, d = _segment_param(V, a, b)
+    mass = _mass(V, F)
+    comp = _components(nv, F)
+    on_mesh = mass > 0
+    diag = np.linalg.norm(np.ptp(np.vstack([V, a, b]), axis=0))
+    d = np.maximum(d, 1e-9 * diag)  # a vertex on a bone gets a huge but finite heat term
+
+    # Nearest visible bone(s) of every vertex on the mesh: try bones from nearest to farthest.
+    test = _Occlusion(V, F, comp) if visibility else None
+
+    def visible(vj: np.ndarray, bj: np.ndarray) -> np.ndarray:
+        return test.clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj]) if test else np.ones(len(vj), bool)
+
+    order = np.argsort(d, axis=1, kind="stable")
+    sees = np.zeros((nv, k), bool)
+    tested = np.zeros((nv, k), bool)
+    pending = np.flatnonzero(on_mesh)
+    for r in range(k):
+        if pending.size == 0:
+            break
+        bone = order[pending, r]
+        ok = visible(pending, bone)
+        sees[pending[ok], bone[ok]] = True
+        tested[pending, bone] = True
+        pending = pending[~ok]
+    nearest = np.where(sees, d, np.inf).min(axis=1)
+    close = (d <= nearest[:, None] * (1 + _TIE)) & np.isfinite(nearest)[:, None]
+    vj, bj = np.nonzero(close & ~tested)  # bones (almost) as near as the nearest visible one
+    ok = visible(vj, bj)
+    sees[vj[ok], bj[ok]] = True
+    heat = np.where(sees & close, mass[:, None] / nearest[:, None] ** 2, 0.0)
+
+    # Components from none of whose vertices a bone is visible have a singular system.
+    heated = np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) > 0
+    solve = on_mesh & heated[comp]
+    blind = np.unique(comp[on_mesh & ~heated[comp]])
+    if blind.size:
+        n_blind = int(np.isin(comp, blind).sum())
+        warnings.warn(
+            f"heat weights: from no vertex of {blind.size} connected component(s) ({n_blind} vertices, first "
+            f"vertex {int(np.argmax(np.isin(comp, blind)))}) is any bone visible, so their heat system is "
+            "singular; they get envelope weights instead",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    w = _envelope(V, a, b, power)
+    if solve.any():
+        idx = np.flatnonzero(solve)
+        L = _laplacian(V, F)[idx][:, idx]
+        A = (-L + sp.diags(heat[idx].sum(axis=1))).tocsc()
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        x = lu.solve(heat[idx])
+        x = np.clip(x, 0.0, 1.0)  # obtuse triangles can over/undershoot by round-off-sized amounts
+        w[idx] = x / x.sum(axis=1, keepdims=True)
+    return w
+
+
+class _Occlusion:
+    """Segment-versus-triangle tests on a uniform grid (no BVH): each segment against the triangles
+    of its start vertex's own component that share a grid cell with it, Möller–Trumbore on those."""
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, comp: np.ndarray) -> None:
+        self.V, self.face_comp, self.comp = V, comp[F[:, 0]], comp
+        P = V[F]
+        self.o, self.e1, self.e2 = P[:, 0].T.copy(), (P[:, 1] - P[:, 0]).T.copy(), (P[:, 2] - P[:, 0]).T.copy()
+        lo_f, hi_f = P.min(axis=1), P.max(axis=1)
+        self.origin = V.min(axis=0)
+        extent = (hi_f - lo_f).max(axis=1)
+        # Cells about twice a typical triangle; coarser when big triangles would fill too many cells.
+        self.h = _CELL * max(float(np.median(extent)) if len(extent) else 1.0, 1e-12 * np.ptp(V, axis=0).max() + 1e-300)
+        while True:
+            lo, hi = self._cells(lo_f), self._cells(hi_f)
+            if np.prod(hi - lo + 1, axis=1).sum() <= 16 * len(F) + 1000:
+                break
+            self.h *= 2
+        keys, owner = self._box_keys(lo, hi, self.face_comp)
+        sort = np.argsort(keys, kind="stable")
+        self.keys, self.faces = keys[sort], owner[sort]
+
+    def _cells(self, x: np.ndarray) -> np.ndarray:
+        return np.floor((x - self.origin) / self.h).astype(np.int64)
+
+    @staticmethod
+    def _box_keys(lo: np.ndarray, hi: np.ndarray, comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hashed (cell, component) keys of every cell in the integer boxes [lo, hi] (m, 3) of
+        components comp (m,), and their box index.  Collisions only cost time: pairs are checked."""
+        n = hi - lo + 1
+        count = np.prod(n, axis=1)
+        owner = np.repeat(np.arange(len(lo)), count)
+        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        nx, ny = n[owner, 0], n[owner, 1]
+        cell = lo[owner] + np.column_stack([local % nx, (local // nx) % ny, local // (nx * ny)])
+        c = cell & 0xFFFF  # 16 bits per axis, and the component above them
+        return (c[:, 0] << 32) | (c[:, 1] << 16) | c[:, 2] | (comp[owner] << 48), owner
+
+    def clear(self, src: np.ndarray, Q: np.ndarray) -> np.ndarray:
+        """(m,) True where the segment from vertex ``src`` to point ``Q`` (m, 3) crosses no triangle
+        of the vertex's component (triangles at the vertex and touches at either end excepted)."""
+        P = self.V[src]
+        m = len(src)
+        Pt, Dt = P.T.copy(), (Q - P).T.copy()
+        blocked = np.zeros(m, bool)
+        # Split long segments into pieces of at most one cell, so each piece touches <= 8 cells.
+        pieces = np.maximum(np.ceil(np.linalg.norm(Q - P, axis=1) / self.h), 1).astype(np.int64)
+        seg = np.repeat(np.arange(m), pieces)
+        j = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+        s0, s1 = (j / pieces[seg])[:, None], ((j + 1) / pieces[seg])[:, None]
+        x0, x1 = P[seg] + s0 * (Q - P)[seg], P[seg] + s1 * (Q - P)[seg]
+        lo, hi = self._cells(np.minimum(x0, x1)), self._cells(np.maximum(x0, x1))
+        keys, piece = self._box_keys(lo, hi, self.comp[src[seg]])
+        first = np.searchsorted(self.keys, keys, "left")
+        count = np.searchsorted(self.keys, keys, "right") - first
+        # Pairs (segment, face) in chunks of bounded size.
+        bounds = np.searchsorted(np.cumsum(count), np.arange(0, count.sum() + 4_000_000, 4_000_000), "left")
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=False):
+            c = count[lo:hi]
+            if c.sum() == 0:
+                continue
+            pair_seg = seg[piece[lo:hi]].repeat(c)
+            start = first[lo:hi].repeat(c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
+            face = self.faces[start]
+            keep = (self.face_comp[face] == self.comp[src[pair_seg]]) & ~blocked[pair_seg]
+            pair_seg, face = pair_seg[keep], face[keep]
+            hit = _crosses(Pt[:, pair_seg], Dt[:, pair_seg], self.o[:, face], self.e1[:, face], self.e2[:, face])
+            blocked[pair_seg[hit]] = True
+        return ~blocked
+
+
+def _crosses(P: np.ndarray, d: np.ndarray, o: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Möller–Trumbore: (n,) True where segment ``P + s·d`` (s in [0, 1]; P, d (3, n)) crosses the
+    triangle with corner ``o`` and edges ``e1``, ``e2`` (3, n) strictly inside ``1e-6 < s < 1 - 1e-6``,
+    so touching at either end does not count (nor do triangles at the start vertex: there s = 0)."""
+
+    def cross(x, y):
+        return x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]
+
+    def dot(x, y):
+        return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
+
+    pv = cross(d, e2)
+    det = dot(e1, pv)
+    scale = np.sqrt(dot(e1, e1) * dot(e2, e2) * dot(d, d))
+    ok = np.abs(det) > 1e-14 * scale  # not parallel
+    inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
+    tv = P - o
+    u = dot(tv, pv) * inv
+    qv = cross(tv, e1)
+    v = dot(d, qv) * inv
+    s = dot(e2, qv) * inv
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-6) & (s < 1 - 1e-6)
+
+
+# --- weights helpers ---------------------------------------------------------------------------
+
+
+def _dense_weights(W: object) -> tuple[np.ndarray, bool]:
+    if sp.issparse(W):
+        W, was_sparse = W.toarray().astype(np.float64), True
+        if not np.all(np.isfinite(W)):
+            raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
+    else:
+        W, was_sparse = as_array(W, "W", (None, None)).copy(), False
+    if W.size and W.min() < 0:
+        j, c = (int(i) for i in np.unravel_index(np.argmin(W), W.shape))
+        raise WeightsError(f"W[{j}, {c}] = {W[j, c]:g} is negative; expected weights >= 0")
+    return W, was_sparse
+
+
+def _like(W: np.ndarray, sparse: bool) -> np.ndarray | sp.csr_matrix:
+    return sp.csr_matrix(W) if sparse else W
+
+
+def _lock_mask(locked: ArrayLike | None, nw: int) -> np.ndarray:
+    mask = np.zeros(nw, bool)
+    if locked is not None:
+        mask[as_index_array(locked, "locked", nw)] = True
+    return mask
+
+
+def _renormalize(W: np.ndarray, lock: np.ndarray) -> np.ndarray:
+    """Scale each row's unlocked entries so the row sums to 1 (module docstring rules)."""
+    room = np.maximum(1.0 - W[:, lock].sum(axis=1), 0.0)
+    free = W[:, ~lock].sum(axis=1)
+    stuck = (free <= 0) & (room > 0)
+    if stuck.any():
+        warnings.warn(
+            f"W: {int(stuck.sum())} rows (first: row {int(np.argmax(stuck))}) have no unlocked weight to scale "
+            "so they cannot be normalised to sum to 1; they are left as they are",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    scale = np.divide(room, free, out=np.ones_like(free), where=free > 0)
+    W = W.copy()
+    W[:, ~lock] *= scale[:, None]
+    return W
