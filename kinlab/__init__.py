@@ -41,6 +41,7 @@ from .splines import (
     smoothstep,
     tcb_interpolation,
 )
+from .weights import automatic_weights, bone_columns, cotangent_laplacian, normalize, paint, prune, smooth
 
 __version__ = "0.1.0"
 
@@ -62,4 +63,6 @@ __all__ = [
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
     "demo_rig", "demo_rigs", "tube_mesh",
+    # skinning weights
+    "automatic_weights", "bone_columns", "cotangent_laplacian", "normalize", "prune", "smooth", "paint",
 ]  # fmt: skip

@@ -14,6 +14,7 @@ from .animation import Animation
 from .errors import KinlabValueError
 from .rig import Rig
 from .skeleton import Skeleton, rest_transform
+from .weights import automatic_weights
 
 __all__ = ["demo_rig", "demo_rigs", "tube_mesh"]
 
@@ -65,27 +66,6 @@ def _merge(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.n
     return np.vstack(Vs), np.vstack(Fs), np.concatenate(owner)
 
 
-def _segment_distance(V: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from each vertex to each segment: V (nv, 3), a/b (k, 3) -> (nv, k)."""
-    ab = b - a
-    t = np.einsum("vkc,kc->vk", V[:, None] - a[None], ab) / np.maximum(np.einsum("kc,kc->k", ab, ab), 1e-300)
-    closest = a[None] + np.clip(t, 0, 1)[..., None] * ab[None]
-    return np.linalg.norm(V[:, None] - closest, axis=-1)
-
-
-def _smooth_weights(V: np.ndarray, skeleton: Skeleton, power: float = 8.0) -> np.ndarray:
-    """Inverse-distance-to-bone weights, normalised: ~1 along a bone, blending across its joints."""
-    from .kinematics import tails, tips
-
-    has = np.flatnonzero(skeleton.weight_index >= 0)
-    d = _segment_distance(V, tails(skeleton, has), tips(skeleton, has))
-    w = 1.0 / np.maximum(d, 1e-9) ** power
-    w /= w.sum(axis=1, keepdims=True)
-    W = np.zeros((len(V), skeleton.n_weights))
-    W[:, skeleton.weight_index[has]] = w
-    return W
-
-
 def _robot_arm() -> Rig:
     joints = np.array([[0, 0, 0], [0, 0.1, 0], [0, 0.2, 0], [0, 0.55, 0], [0, 0.85, 0], [0, 0.95, 0], [0, 1.0, 0.0]])
     names = ["base", "turntable", "upper_arm", "forearm", "wrist", "hand"]
@@ -116,7 +96,7 @@ def _finger() -> Rig:
     hi = np.tile([0.0, 90.0, 0.0], (4, 1))
     skel = Skeleton.from_joints(joints, xzx_min=lo, xzx_max=hi, names=["knuckle", "proximal", "middle", "distal"])
     V, F = tube_mesh(joints[0], joints[-1], 0.08, n_around=24, n_along=61, taper=0.6)
-    W = _smooth_weights(V, skel)
+    W = automatic_weights(V, F, skel, method="envelope")
     # Each joint follows the one before it a little later, so the finger rolls up and opens.
     curl = [(0.0, 0.0), (1.0, 60.0), (1.5, 80.0), (2.2, 0.0)]
     anim = Animation(4, {b: [(t + 0.1 * b, [0, a * (1 - 0.15 * b), 0]) for t, a in curl] for b in range(4)})
@@ -235,7 +215,7 @@ def _character() -> Rig:
         if names[i] in radius
     ]
     V, F, _ = _merge(parts)
-    W = _smooth_weights(V, skel)
+    W = automatic_weights(V, F, skel, method="envelope")
     t = [0.0, 0.5, 1.0]
     swing = lambda s: [(t[0], [0, s, 0]), (t[1], [0, -s, 0]), (t[2], [0, s, 0])]
     anim = Animation(

@@ -28,6 +28,7 @@ zero while its locked ones sum to less than 1 cannot be normalised: it is left a
 
 from __future__ import annotations
 
+import itertools
 import warnings
 from collections.abc import Sequence
 
@@ -61,6 +62,7 @@ FALLOFFS = ("smooth", "linear", "constant")
 # to 0 or 180 degrees for a cotangent to mean anything.  Relative, so invariant to scale.
 _FLAT = 1e-10
 _TIE = 1e-6  # bones within this relative distance of the nearest one share its heat
+_CHUNK = 4_000_000  # (segment, triangle) pairs tested at a time: bounds the memory
 _CELL = 1.0  # grid cell size over the median triangle extent (see _Occlusion)
 
 
@@ -512,8 +514,8 @@ class _Occlusion:
         first = np.searchsorted(self.keys, keys, "left")
         count = np.searchsorted(self.keys, keys, "right") - first
         # Pairs (segment, face) in chunks of bounded size.
-        bounds = np.searchsorted(np.cumsum(count), np.arange(0, count.sum() + 4_000_000, 4_000_000), "left")
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=False):
+        cuts = np.searchsorted(np.cumsum(count), np.arange(_CHUNK, count.sum(), _CHUNK), "right")
+        for lo, hi in itertools.pairwise([0, *cuts.tolist(), len(count)]):
             c = count[lo:hi]
             if c.sum() == 0:
                 continue
