@@ -43,6 +43,7 @@ from .splines import (
     smoothstep,
     tcb_interpolation,
 )
+from .weights import automatic_weights, bone_columns, cotangent_laplacian, normalize, paint, prune, smooth
 
 __version__ = "0.1.0"
 
@@ -66,4 +67,6 @@ __all__ = [
     "demo_rig", "demo_rigs", "tube_mesh",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
+    # skinning weights
+    "automatic_weights", "bone_columns", "cotangent_laplacian", "normalize", "prune", "smooth", "paint",
 ]  # fmt: skip
