@@ -37,7 +37,10 @@ def test_analytic_jacobian_matches_central_differences(skel, seed):
 def test_analytic_and_fd_jacobians_agree(skel, seed):
     b = some_bones(skel, seed)
     Ja, Jf = kl.kinematics_jacobian(skel, b), kl.kinematics_jacobian(skel, b, method="fd")
-    assert np.abs(Ja - Jf).max() <= 1e-6 * np.abs(Ja).max()
+    # Relative to J's natural scale: a lever as long as the tips are far from the origin, per degree
+    # (forward differences at h = 1e-7 lose digits in proportion to |x| / h).
+    scale = np.abs(Ja).max() + np.abs(kl.tips(skel, b)).max() * np.pi / 180
+    assert np.abs(Ja - Jf).max() <= 1e-6 * scale
 
 
 @settings(max_examples=20, deadline=None)
@@ -163,3 +166,14 @@ def test_bad_inputs_name_the_field():
         kl.projected_gradient_descent(f, grad_f, proj, -1, np.zeros(12))
     with pytest.raises(kl.KinlabValueError, match=r"z.*NaN"):
         kl.projected_gradient_descent(f, grad_f, proj, 5, np.full(12, np.nan))
+
+
+def test_structure_cache_tells_skeletons_apart():
+    # Two skeletons built on the very same rest_T array but with different parents (and a posed
+    # copy of the first) must each get their own Jacobian.
+    a = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [1, 1, 0]])
+    b = kl.Skeleton([-1, -1], a.rest_T, a.length)
+    assert b.rest_T is a.rest_T
+    posed = a.at([[10, 20, 30], [40, 50, 60]])
+    for skel in (a, b, posed, a, b):
+        np.testing.assert_allclose(kl.kinematics_jacobian(skel, [1]), central_jacobian(skel, [1]), atol=1e-8)
