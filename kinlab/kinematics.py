@@ -9,7 +9,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array, as_index_array
-from .rotations import euler_angles_to_rotation, rigid_inverse
 from .skeleton import Skeleton
 
 __all__ = ["forward_kinematics", "tails", "tips", "transformed_tips"]
@@ -27,31 +26,118 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     a = skeleton.xzx if xzx is None else as_array(xzx, "xzx", ("...", n, 3))
     if a.ndim > 3:
         raise ValueError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
-    rest = skeleton.rest_T
-    local = np.zeros(a.shape[:-1] + (4, 4))
-    local[..., :3, :3] = euler_angles_to_rotation(a)
-    local[..., 3, 3] = 1.0
-    T = rest @ local @ rigid_inverse(rest)
-    T = _compose_ancestors(T, skeleton.parent)
+    plan = _plan(skeleton)
+    T = _local_transforms(plan, a)
+    poses = a.size // (3 * n) if n else 0
+    for dst, src in plan.schedule(poses):
+        T[..., dst, :, :] = T[..., src, :, :] @ T[..., dst, :, :]
     if root_T is not None:
         T = as_array(root_T, "root_T", (4, 4)) @ T
     return T
 
 
-def _compose_ancestors(local: np.ndarray, parent: np.ndarray) -> np.ndarray:
-    """Products ``local[root] ··· local[parent] · local[i]`` along each bone's ancestry.
+def _axis_terms(axis: int) -> np.ndarray:
+    """(3, 3, 3) matrices X with ``R_axis(θ) = X[0] + cos θ · X[1] + sin θ · X[2]``."""
+    X = np.zeros((3, 3, 3))
+    j, k = (axis + 1) % 3, (axis + 2) % 3
+    X[0, axis, axis] = 1.0
+    X[1, j, j] = X[1, k, k] = 1.0
+    X[2, k, j], X[2, j, k] = 1.0, -1.0
+    return X
 
-    Pointer jumping: after round k every bone holds the product of its 2^k nearest ancestors,
-    so the work is log2(depth) batched matmuls rather than one Python step per bone.
+
+# R(θ1, θ2, θ3) = Rx(θ3) Rz(θ2) Rx(θ1) is trilinear in u_k = (1, cos θk, sin θk):
+# R = Σ_q E[q] · u1[a_q] u2[b_q] u3[c_q] over the monomials q = (a, b, c) whose E[q] is not zero,
+# plus the constant monomial (0, 0, 0), which carries the rest translation in _Plan.K.
+_X, _Z = _axis_terms(0), _axis_terms(2)
+_E = np.einsum("cij,bjk,akl->abcil", _X, _Z, _X).reshape(27, 3, 3)
+_MONOMIALS = np.flatnonzero((np.abs(_E).sum(axis=(1, 2)) > 0) | (np.arange(27) == 0))
+_MA, _MB, _MC = np.unravel_index(_MONOMIALS, (3, 3, 3))
+
+
+def _local_transforms(plan: _Plan, a: np.ndarray) -> np.ndarray:
+    """``rest_T[i] · R(a[..., i, :]) · rest_T[i]^-1`` for every bone: (..., n, 4, 4).
+
+    The top 3x4 block is linear in the monomials of (cos, sin) of the angles, so one product with
+    the precomputed ``plan.K`` replaces building R and two matrix products per bone: a single
+    BLAS call per bone for a batch of poses.
     """
-    T = local.copy()
-    anc = parent.copy()
-    live = np.flatnonzero(anc >= 0)
-    while live.size:
-        T[..., live, :, :] = T[..., anc[live], :, :] @ T[..., live, :, :]
-        anc[live] = anc[anc[live]]
-        live = live[anc[live] >= 0]
+    n = a.shape[-2]
+    r = np.deg2rad(a)
+    u = np.empty(a.shape + (3,))  # (..., n, angle k, (1, cos, sin))
+    u[..., 0] = 1.0
+    np.cos(r, out=u[..., 1])
+    np.sin(r, out=u[..., 2])
+    m = u[..., 0, _MA] * u[..., 1, _MB] * u[..., 2, _MC]  # (..., n, q)
+    m = np.moveaxis(m.reshape(-1, n, len(_MONOMIALS)), 1, 0)  # (n, P, q)
+    top = np.moveaxis(m @ plan.K, 0, 1)  # (P, n, 12)
+    T = np.empty(a.shape[:-1] + (4, 4))
+    T[..., :3, :] = top.reshape(a.shape[:-1] + (3, 4))
+    T[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
     return T
+
+
+class _Plan:
+    """Per-skeleton FK structure, built once and cached on the (read-only) skeleton.
+
+    ``K`` (n, q, 12): bone i's local 3x4 transform is ``monomials @ K[i]`` (see _local_transforms).
+    Two schedules compose ``T[i] = T[parent[i]] · T[i]`` without a per-bone Python loop; each step
+    is one batched matmul ``T[dst] = T[src] @ T[dst]`` (index ranges become slices):
+    - ``levels``: one step per tree depth (bones of depth d take their parent's finished product),
+      ``n`` products in all: best for many poses, whose work dwarfs the per-step overhead;
+    - ``jumps``: pointer jumping, after step k every bone holds the product of its 2^k nearest
+      ancestors: only log2(depth) steps but ~n·log2(depth) products: best for one pose of a deep chain.
+    """
+
+    # One step's Python/numpy overhead, in units of one batched 4x4 product (measured, roughly).
+    STEP_COST = 100
+
+    def __init__(self, skeleton: Skeleton) -> None:
+        parent = skeleton.parent
+        Q, t = skeleton.rest_T[:, :3, :3], skeleton.rest_T[:, :3, 3]
+        QEQ = np.einsum("nij,qjk,nlk->nqil", Q, _E[_MONOMIALS], Q)  # (n, q, 3, 3): Q E Qᵀ
+        K = np.concatenate([QEQ, -np.einsum("nqij,nj->nqi", QEQ, t)[..., None]], axis=-1)  # [QEQᵀ | -QEQᵀ t]
+        K[:, 0, :, 3] += t  # the constant monomial
+        self.K = K.reshape(len(parent), len(_MONOMIALS), 12)
+        depth = np.zeros(parent.shape[0], dtype=np.int64)
+        for i in skeleton.order.tolist():
+            if parent[i] >= 0:
+                depth[i] = depth[parent[i]] + 1
+        self.levels = [
+            (_as_slice(b), _as_slice(parent[b]))
+            for b in (np.flatnonzero(depth == d) for d in range(1, int(depth.max(initial=0)) + 1))
+        ]
+        self.jumps = []
+        anc = parent.copy()
+        live = np.flatnonzero(anc >= 0)
+        self.jump_work = 0
+        while live.size:
+            self.jumps.append((_as_slice(live), _as_slice(anc[live])))
+            self.jump_work += live.size
+            anc[live] = anc[anc[live]]
+            live = live[anc[live] >= 0]
+        self.level_work = int((parent >= 0).sum())
+
+    def schedule(self, poses: int) -> list[tuple[np.ndarray | slice, np.ndarray | slice]]:
+        """The cheaper schedule for ``poses`` poses at once."""
+        jump = len(self.jumps) * self.STEP_COST + self.jump_work * poses
+        level = len(self.levels) * self.STEP_COST + self.level_work * poses
+        return self.jumps if jump < level else self.levels
+
+
+def _as_slice(index: np.ndarray) -> np.ndarray | slice:
+    """A run of consecutive indices as a slice (a view instead of a gather), else the indices."""
+    if index.size and index[-1] - index[0] == index.size - 1 and (np.diff(index) == 1).all():
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
+def _plan(skeleton: Skeleton) -> _Plan:
+    plan = skeleton._fk_plan
+    if plan is None:
+        plan = _Plan(skeleton)
+        object.__setattr__(skeleton, "_fk_plan", plan)
+    return plan
 
 
 def _bone_points(skeleton: Skeleton, b: np.ndarray, along: np.ndarray, T: np.ndarray | None) -> np.ndarray:

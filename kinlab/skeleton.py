@@ -69,7 +69,18 @@ class Skeleton:
     and is validated when it is.  ``order`` is a topological order (parents first).
     """
 
-    __slots__ = ("_xzx", "length", "names", "order", "parent", "rest_T", "weight_index", "xzx_max", "xzx_min")
+    __slots__ = (
+        "_fk_plan",
+        "_xzx",
+        "length",
+        "names",
+        "order",
+        "parent",
+        "rest_T",
+        "weight_index",
+        "xzx_max",
+        "xzx_min",
+    )
 
     def __init__(
         self,
@@ -135,6 +146,7 @@ class Skeleton:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "names", tuple(names))
+        object.__setattr__(self, "_fk_plan", None)  # kinematics' cached per-structure plan
         self.xzx = np.zeros((n, 3)) if xzx is None else xzx
 
     def __setattr__(self, name: str, value: object) -> None:

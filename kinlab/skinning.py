@@ -87,18 +87,49 @@ def linear_blend_skinning(
     V        (nv, 3) rest positions
     T        (n, 4, 4) posed transforms
     W        (nv, nw) weights with ``nw = skeleton.n_weights``, dense or scipy sparse
-    check    validate W's values (see :func:`check_weights`); pass False in a hot loop
-             once the weights are known good
+    check    validate W's values (see :func:`check_weights`); NaN/inf weights are an error either
+             way.  The check costs one extra pass over W while it is in cache (~15% of the time
+             for dense W); pass False in a hot loop once the weights are known good
     returns  (nv, 3) posed positions
     """
     V = as_array(V, "V", (None, 3))
-    W = _as_weights(W, V.shape[0], skeleton.n_weights)
-    if check:
-        check_weights(W)
+    # Dense W is checked for NaN/inf through its row sums below, which the product yields for free.
+    W = _as_weights(W, V.shape[0], skeleton.n_weights, finite=sp.issparse(W))
     S = stack_transforms(skeleton, T).reshape(-1, 12)  # (nw, 12): per column, rows of [R | t]ᵀ
-    # Blend the transforms first (one (nv, nw) x (nw, 12) product), then apply them: reads W once.
-    M = (W @ S).reshape(-1, 4, 3)
-    return M[:, 0] * V[:, :1] + M[:, 1] * V[:, 1:2] + M[:, 2] * V[:, 2:] + M[:, 3]
+    # Blend the transforms first, one BLAS / sparse product that reads W once, then apply them.
+    # The extra all-ones row yields each vertex's weight sum for free (for the check and NaN test).
+    St = np.ones((13, S.shape[0]))
+    St[:12] = S.T
+    if sp.issparse(W):
+        B = np.ascontiguousarray((W @ St.T).T)  # (13, nv)
+        wmin = W.data.min(initial=0.0)
+    else:
+        B = St @ W.T  # (13, nv); this orientation is the fast one for OpenBLAS
+        wmin = W.min(initial=0.0) if check else 0.0
+    sums = B[12]
+    if not sp.issparse(W) and not np.isfinite(sums).all():
+        as_array(W, "W", (None, None))  # dense W has NaN/inf: this names the entry
+    if check:
+        _report_weights(W, wmin, sums)
+    return _apply_blended(B, V)
+
+
+_BLOCK = 4096  # vertices per block in _apply_blended: the block's temporaries stay in L2
+
+
+def _apply_blended(B: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Posed points (nv, 3) from blended transforms ``B`` (13, nv), row ``3c + i`` = M[i, c].
+
+    Overwrites ``B``.  Works block by block so the few ufunc passes run in cache.
+    """
+    nv = V.shape[0]
+    posed = np.empty((3, nv))
+    Bv = B[:12].reshape(4, 3, nv)  # [c, i, j]: column c of vertex j's blended 3x4 matrix
+    for a in range(0, nv, _BLOCK):
+        Bb = Bv[:, :, a : a + _BLOCK]
+        np.multiply(Bb[:3], V[a : a + _BLOCK].T[:, None, :], out=Bb[:3])
+        np.add.reduce(Bb, axis=0, out=posed[:, a : a + _BLOCK])
+    return posed.T
 
 
 def dual_quaternion_skinning(
@@ -153,7 +184,12 @@ def check_weights(W: np.ndarray | sp.spmatrix, atol: float = 1e-6) -> None:
     (Rows not summing to one scale the mesh towards the origin, which is sometimes intended.)
     """
     data = W.data if sp.issparse(W) else W
-    if data.size and data.min() < -atol:
+    _report_weights(W, data.min(initial=0.0), np.asarray(W.sum(axis=1)).ravel(), atol)
+
+
+def _report_weights(W: np.ndarray | sp.spmatrix, wmin: float, sums: np.ndarray, atol: float = 1e-6) -> None:
+    """:func:`check_weights` given W's smallest entry and row sums (LBS computes them on the way)."""
+    if wmin < -atol:
         if sp.issparse(W):
             Wc = W.tocoo()
             k = int(np.argmin(Wc.data))
@@ -162,7 +198,6 @@ def check_weights(W: np.ndarray | sp.spmatrix, atol: float = 1e-6) -> None:
             j, c = (int(v) for v in np.unravel_index(np.argmin(W), W.shape))
             val = W[j, c]
         raise WeightsError(f"W[{j}, {c}] = {val:g} is negative; expected weights >= 0")
-    sums = np.asarray(W.sum(axis=1)).ravel()
     off = np.abs(sums - 1.0) > atol
     if off.any():
         j = int(np.argmax(off))
@@ -174,13 +209,13 @@ def check_weights(W: np.ndarray | sp.spmatrix, atol: float = 1e-6) -> None:
         )
 
 
-def _as_weights(W: object, nv: int, nw: int | None) -> np.ndarray | sp.csr_matrix:
+def _as_weights(W: object, nv: int, nw: int | None, finite: bool = True) -> np.ndarray | sp.csr_matrix:
     if sp.issparse(W):
-        W = W.tocsr().astype(np.float64)
-        if not np.all(np.isfinite(W.data)):
+        W = W.tocsr().astype(np.float64, copy=False)
+        if finite and not np.all(np.isfinite(W.data)):
             raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
     else:
-        W = as_array(W, "W", (None, None))
+        W = as_array(W, "W", (None, None), finite=finite)
     if W.shape[0] != nv:
         raise WeightsError(f"W: expected {nv} rows (one per vertex), got shape {W.shape}")
     if nw is not None and W.shape[1] != nw:
