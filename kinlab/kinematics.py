@@ -27,10 +27,11 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     if a.ndim > 3:
         raise ValueError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
     plan = _plan(skeleton)
-    T = _local_transforms(plan, a)
-    poses = a.size // (3 * n) if n else 0
-    for dst, src in plan.schedule(poses):
-        T[..., dst, :, :] = T[..., src, :, :] @ T[..., dst, :, :]
+    # Bone-major layout (n, P, 4, 4): each bone's poses are one contiguous block.
+    T = _local_transforms(plan, np.moveaxis(a.reshape(-1, n, 3), 1, 0))
+    for dst, src in plan.schedule(T.shape[1]):
+        T[dst] = T[src] @ T[dst]
+    T = T[:, 0] if a.ndim == 2 else np.ascontiguousarray(np.moveaxis(T, 0, 1))
     if root_T is not None:
         T = as_array(root_T, "root_T", (4, 4)) @ T
     return T
@@ -47,8 +48,8 @@ def _axis_terms(axis: int) -> np.ndarray:
 
 
 # R(θ1, θ2, θ3) = Rx(θ3) Rz(θ2) Rx(θ1) is trilinear in u_k = (1, cos θk, sin θk):
-# R = Σ_q E[q] · u1[a_q] u2[b_q] u3[c_q] over the monomials q = (a, b, c) whose E[q] is not zero,
-# plus the constant monomial (0, 0, 0), which carries the rest translation in _Plan.K.
+# R = Σ_q E[q] · u1[a_q] u2[b_q] u3[c_q] over the monomials q = (a, b, c) with E[q] != 0, plus the
+# constant monomial q = (0, 0, 0) = 1 (first), which carries the rest translation in _Plan.K.
 _X, _Z = _axis_terms(0), _axis_terms(2)
 _E = np.einsum("cij,bjk,akl->abcil", _X, _Z, _X).reshape(27, 3, 3)
 _MONOMIALS = np.flatnonzero((np.abs(_E).sum(axis=(1, 2)) > 0) | (np.arange(27) == 0))
@@ -56,23 +57,20 @@ _MA, _MB, _MC = np.unravel_index(_MONOMIALS, (3, 3, 3))
 
 
 def _local_transforms(plan: _Plan, a: np.ndarray) -> np.ndarray:
-    """``rest_T[i] · R(a[..., i, :]) · rest_T[i]^-1`` for every bone: (..., n, 4, 4).
+    """``rest_T[i] · R(a[i, p]) · rest_T[i]^-1`` for bone-major angles ``a`` (n, P, 3): (n, P, 4, 4).
 
-    The top 3x4 block is linear in the monomials of (cos, sin) of the angles, so one product with
-    the precomputed ``plan.K`` replaces building R and two matrix products per bone: a single
-    BLAS call per bone for a batch of poses.
+    The top 3x4 block is linear in the monomials of (1, cos, sin) of the three angles, so one
+    product with the precomputed ``plan.K`` (a BLAS call per bone) replaces building R and two
+    matrix products per bone and pose.
     """
-    n = a.shape[-2]
-    r = np.deg2rad(a)
-    u = np.empty(a.shape + (3,))  # (..., n, angle k, (1, cos, sin))
-    u[..., 0] = 1.0
-    np.cos(r, out=u[..., 1])
-    np.sin(r, out=u[..., 2])
-    m = u[..., 0, _MA] * u[..., 1, _MB] * u[..., 2, _MC]  # (..., n, q)
-    m = np.moveaxis(m.reshape(-1, n, len(_MONOMIALS)), 1, 0)  # (n, P, q)
-    top = np.moveaxis(m @ plan.K, 0, 1)  # (P, n, 12)
+    r = np.deg2rad(np.moveaxis(a, -1, 0))  # (3, n, P): contiguous per angle
+    u = np.empty((3,) + r.shape)  # [(1, cos, sin), angle k, n, P]
+    u[0] = 1.0
+    np.cos(r, out=u[1])
+    np.sin(r, out=u[2])
+    m = u[_MA, 0] * u[_MB, 1] * u[_MC, 2]  # (q, n, P)
     T = np.empty(a.shape[:-1] + (4, 4))
-    T[..., :3, :] = top.reshape(a.shape[:-1] + (3, 4))
+    T[..., :3, :] = (m.transpose(1, 2, 0) @ plan.K).reshape(a.shape[:-1] + (3, 4))
     T[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
     return T
 

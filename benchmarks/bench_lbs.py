@@ -1,0 +1,120 @@
+"""LBS: 100,000 vertices, 30 bones, dense and 4-nonzero sparse weights."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from _common import Section, Target, compare, fmt_time, table
+
+import kinlab as kl
+
+
+def setup(nv: int = 100_000, nb: int = 30, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    joints = np.cumsum(rng.normal(size=(nb + 1, 3)), axis=0)
+    skel = kl.Skeleton.from_joints(joints).at(rng.uniform(-40, 40, (nb, 3)))
+    T = kl.forward_kinematics(skel)
+    V = rng.normal(size=(nv, 3))
+    W = rng.uniform(0, 1, (nv, nb))
+    W /= W.sum(axis=1, keepdims=True)
+    keep = W >= np.sort(W, axis=1)[:, -4:-3]  # the 4 largest per row
+    W4 = np.where(keep, W, 0.0)
+    W4 /= W4.sum(axis=1, keepdims=True)
+    return skel, T, V, W, sp.csr_matrix(W4)
+
+
+def per_bone_loop(V, T, W):
+    out = np.zeros_like(V)
+    for i in range(T.shape[0]):  # weight_index = arange(n) here
+        out += W[:, i : i + 1] * (V @ T[i, :3, :3].T + T[i, :3, 3])
+    return out
+
+
+def einsum_lbs(V, S3, W):
+    """The plain-numpy one-liner: blend, then apply (einsum picks BLAS for the blend)."""
+    return np.einsum("vw,wck,vc->vk", W, S3[:, :3], V, optimize=True) + W @ S3[:, 3]
+
+
+def gemm_einsum_lbs(V, S3, W):
+    """Plain numpy in two explicit steps: (nv, 12) blend by BLAS, then a per-vertex einsum."""
+    M = (W @ S3.reshape(len(S3), 12)).reshape(-1, 4, 3)
+    return np.einsum("vck,vc->vk", M[:, :3], V) + M[:, 3]
+
+
+def run(quick: bool = False) -> Section:
+    skel, T, V, W, W4 = setup(20_000 if quick else 100_000)
+    S = kl.stack_transforms(skel, T)  # (4 nw, 3), libigl's layout too
+    S3 = S.reshape(-1, 4, 3)
+    ref = per_bone_loop(V, T, W)
+    ref4 = per_bone_loop(V, T, W4.toarray())
+    sec = Section("Linear blend skinning" + (" (quick: 20,000 vertices)" if quick else ""))
+    try:
+        import igl
+
+        t_igl = compare({"igl.lbs_matrix": lambda: igl.lbs_matrix(V, W)}, repeats=3)["igl.lbs_matrix"].median
+        M_igl = igl.lbs_matrix(V, W)
+        M_igl4 = sp.csr_matrix(igl.lbs_matrix(V, W4.toarray()))
+        igl_note = f"libigl {igl.__name__} python binding: `M = igl.lbs_matrix(V, W)` once per mesh ({fmt_time(t_igl)}), then `M @ T_stack` per frame"
+    except ImportError:
+        M_igl = None
+        igl_note = "libigl (pip `libigl`) is not installed: its route was not measured"
+    for label, Wx, refx in [("dense W", W, ref), ("4-sparse W (CSR)", W4, ref4)]:
+        dense = not sp.issparse(Wx)
+        Wd = Wx if dense else Wx.toarray()
+        cands = {
+            "kinlab LBS (check=True)": lambda Wx=Wx: kl.linear_blend_skinning(V, skel, T, Wx),
+            "kinlab LBS (check=False)": lambda Wx=Wx: kl.linear_blend_skinning(V, skel, T, Wx, check=False),
+        }
+        if dense:
+            cands["numpy einsum one-liner"] = lambda: einsum_lbs(V, S3, W)
+            cands["numpy W@S + einsum apply"] = lambda: gemm_einsum_lbs(V, S3, W)
+            cands["numpy per-bone loop"] = lambda: per_bone_loop(V, T, W)
+        else:
+            cands["scipy W@S + einsum apply"] = lambda Wx=Wx: gemm_einsum_lbs(V, S3, Wx)
+            cands["numpy per-bone loop (dense W)"] = lambda: per_bone_loop(V, T, Wd)
+        if M_igl is not None:
+            Mx = M_igl if dense else M_igl4
+            cands["libigl lbs_matrix route (M @ T)"] = lambda Mx=Mx: Mx @ S
+        nbytes = (Wx.nbytes if dense else Wx.data.nbytes + Wx.indices.nbytes + Wx.indptr.nbytes) + V.nbytes
+        src = np.ones(nbytes // 8)
+        dst = np.empty_like(src)
+        cands["memcpy of the same bytes"] = lambda src=src, dst=dst: np.copyto(dst, src)
+        for name, f in cands.items():  # every route computes the same thing
+            if name.startswith("memcpy"):
+                continue
+            out = np.asarray(f())
+            np.testing.assert_allclose(out, refx, atol=1e-9, err_msg=name)
+        res = compare(cands, repeats=7 if quick else 21)
+        copy_bw = 2 * nbytes / res["memcpy of the same bytes"].median  # read + write
+        floor = nbytes / copy_bw
+        kl_t = res["kinlab LBS (check=True)"].median
+        kl_nc = res["kinlab LBS (check=False)"].median
+        rows = [
+            [name, fmt_time(t.median), f"{t.median / kl_t:.2f}×"]
+            for name, t in res.items()
+            if not name.startswith("memcpy")
+        ]
+        rows.append(
+            [
+                f"bandwidth floor: {nbytes / 1e6:.1f} MB read at {copy_bw / 1e9:.1f} GB/s (copy)",
+                fmt_time(floor),
+                f"{floor / kl_t:.2f}×",
+            ]
+        )
+        sec.body.append(f"**{label}** ({V.shape[0]:,} vertices, {skel.n_bones} bones)")
+        sec.body.append(table(["method", "median", "time / kinlab (check=True)"], rows))
+        sec.body.append(f"`check=True` costs {100 * (kl_t / kl_nc - 1):.0f}% over `check=False` here.")
+        if M_igl is not None:
+            r = res["libigl lbs_matrix route (M @ T)"].median / kl_t
+            sec.targets.append(Target(f"{label}: libigl route / kinlab", r, "≥ 3", r >= 3))
+        if dense:
+            best = min(res["numpy einsum one-liner"].median, res["numpy W@S + einsum apply"].median)
+            sec.targets.append(
+                Target(f"{label}: best plain-numpy einsum / kinlab", best / kl_t, "≥ 1.5", best / kl_t >= 1.5)
+            )
+        sec.targets.append(Target(f"{label}: kinlab / bandwidth floor", kl_t / floor, "≤ 4", kl_t / floor <= 4))
+    sec.body.insert(
+        0,
+        igl_note + ". Times are medians of interleaved rounds; every route is checked against the per-bone loop first.",
+    )
+    return sec
