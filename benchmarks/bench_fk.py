@@ -88,23 +88,23 @@ def _rpy(R: np.ndarray) -> tuple[float, float, float]:
 
 
 def joint_offsets(skel: kl.Skeleton) -> np.ndarray:
-    """O[i] = rest[parent]⁻¹ · rest[i]: bone i's canonical frame is F_i = F_parent · O[i] · Rx(θ3) Rz(θ2) Rx(θ1)."""
+    """off[i] = rest[parent]⁻¹ · rest[i]: bone i's canonical frame is F_i = F_parent · off[i] · Rx(θ3) Rz(θ2) Rx(θ1)."""
     rest = skel.rest_T
-    O = rest.copy()
+    off = rest.copy()
     has = skel.parent >= 0
-    O[has] = kl.rotations.rigid_inverse(rest[skel.parent[has]]) @ rest[has]
-    return O
+    off[has] = kl.rotations.rigid_inverse(rest[skel.parent[has]]) @ rest[has]
+    return off
 
 
 def urdf(skel: kl.Skeleton) -> str:
     """The skeleton as URDF: 3 revolute joints per bone (x: θ3, z: θ2, x: θ1); link b{i} = bone i's canonical frame."""
-    O = joint_offsets(skel)
+    off = joint_offsets(skel)
     parts = ['<robot name="kinlab">', '<link name="base"/>']
     for i in skel.order.tolist():
         up = "base" if skel.parent[i] < 0 else f"b{i}"
         up = "base" if skel.parent[i] < 0 else f"b{skel.parent[i]}"
-        xyz = " ".join(repr(float(v)) for v in O[i, :3, 3])
-        rpy = " ".join(repr(v) for v in _rpy(O[i, :3, :3]))
+        xyz = " ".join(repr(float(v)) for v in off[i, :3, 3])
+        rpy = " ".join(repr(v) for v in _rpy(off[i, :3, :3]))
         links = [f"b{i}a", f"b{i}b", f"b{i}"]
         for k, (axis, child) in enumerate(zip(["1 0 0", "0 0 1", "1 0 0"], links, strict=True)):
             origin = f'<origin xyz="{xyz}" rpy="{rpy}"/>' if k == 0 else '<origin xyz="0 0 0" rpy="0 0 0"/>'
@@ -123,12 +123,12 @@ def ikpy_chain(skel: kl.Skeleton):
     from ikpy.chain import Chain
     from ikpy.link import OriginLink, URDFLink
 
-    O = joint_offsets(skel)
+    off = joint_offsets(skel)
     links = [OriginLink()]
     for i in skel.order.tolist():
         for k, axis in enumerate([(1, 0, 0), (0, 0, 1), (1, 0, 0)]):
-            t = O[i, :3, 3] if k == 0 else np.zeros(3)
-            rpy = _rpy(O[i, :3, :3]) if k == 0 else (0.0, 0.0, 0.0)
+            t = off[i, :3, 3] if k == 0 else np.zeros(3)
+            rpy = _rpy(off[i, :3, :3]) if k == 0 else (0.0, 0.0, 0.0)
             links.append(URDFLink(f"j{i}{'abc'[k]}", np.array(t), np.array(rpy), rotation=np.array(axis, float)))
     return Chain(links, active_links_mask=[False] + [True] * (len(links) - 1))
 

@@ -54,7 +54,10 @@ def run(quick: bool = False) -> Section:
         t_igl = compare({"igl.lbs_matrix": lambda: igl.lbs_matrix(V, W)}, repeats=3)["igl.lbs_matrix"].median
         M_igl = igl.lbs_matrix(V, W)
         M_igl4 = sp.csr_matrix(igl.lbs_matrix(V, W4.toarray()))
-        igl_note = f"libigl {igl.__name__} python binding: `M = igl.lbs_matrix(V, W)` once per mesh ({fmt_time(t_igl)}), then `M @ T_stack` per frame"
+        igl_note = (
+            f"libigl python binding (pip `libigl`): `M = igl.lbs_matrix(V, W)` once per mesh ({fmt_time(t_igl)}), "
+            "then `M @ T_stack` per frame (for 4-sparse W, M converted to scipy CSR)"
+        )
     except ImportError:
         M_igl = None
         igl_note = "libigl (pip `libigl`) is not installed: its route was not measured"
@@ -71,7 +74,7 @@ def run(quick: bool = False) -> Section:
             cands["numpy per-bone loop"] = lambda: per_bone_loop(V, T, W)
         else:
             cands["scipy W@S + einsum apply"] = lambda Wx=Wx: gemm_einsum_lbs(V, S3, Wx)
-            cands["numpy per-bone loop (dense W)"] = lambda: per_bone_loop(V, T, Wd)
+            cands["numpy per-bone loop (dense W)"] = lambda Wd=Wd: per_bone_loop(V, T, Wd)
         if M_igl is not None:
             Mx = M_igl if dense else M_igl4
             cands["libigl lbs_matrix route (M @ T)"] = lambda Mx=Mx: Mx @ S
