@@ -1,0 +1,78 @@
+"""kinlab's benchmark suite: LBS, FK and IK against plain numpy and peer libraries.
+
+    python benchmarks/run.py            # everything (~5-10 min on 2 cores); writes benchmarks/RESULTS.md
+    python benchmarks/run.py --quick    # smaller problems, prints only
+    python benchmarks/run.py --only lbs fk
+
+Peers come from the ``bench`` extra (``pip install -e .[bench]``); a missing one is reported and skipped.
+Times are medians of interleaved repeats, so load from other processes hits every candidate alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import _common  # first: puts the source tree on sys.path
+import bench_fk
+import bench_ik
+import bench_lbs
+
+SUITES = {"lbs": bench_lbs, "fk": bench_fk, "ik": bench_ik}
+RESULTS = Path(__file__).with_name("RESULTS.md")
+BEGIN, END = "<!-- benchmarks/run.py: begin -->", "<!-- benchmarks/run.py: end -->"
+
+
+def write_results(text: str) -> None:
+    """Replace this script's section of RESULTS.md (other sections belong to other benchmarks)."""
+    old = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
+    block = f"{BEGIN}\n{text}\n{END}"
+    if BEGIN in old and END in old:
+        new = old[: old.index(BEGIN)] + block + old[old.index(END) + len(END) :]
+    elif "No figures have been recorded yet." in old:
+        new = old.replace("No figures have been recorded yet.", block)
+    else:
+        new = old.rstrip("\n") + "\n\n" + block + "\n"
+    RESULTS.write_text(new)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description="Run kinlab's LBS / FK / IK benchmarks side by side with their peers.")
+    p.add_argument("--quick", action="store_true", help="smaller problems and fewer repeats; do not write RESULTS.md")
+    p.add_argument("--only", nargs="+", choices=sorted(SUITES), default=list(SUITES), help="run only these suites")
+    p.add_argument("--no-write", action="store_true", help="print, but do not update benchmarks/RESULTS.md")
+    args = p.parse_args(argv)
+    date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
+    command = (
+        "python benchmarks/run.py"
+        + (" --quick" if args.quick else "")
+        + ("" if args.only == list(SUITES) else " --only " + " ".join(args.only))
+    )
+    t0 = time.perf_counter()
+    sections = []
+    for name in args.only:
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        sections.append(SUITES[name].run(quick=args.quick))
+    targets = [t for s in sections for t in s.targets]
+    met = sum(t.met for t in targets)
+    text = "\n\n".join(
+        [
+            "## LBS, FK and IK (`benchmarks/run.py`)",
+            f"Measured {date} with `{command}` from the repository root ({time.perf_counter() - t0:.0f} s). Machine:",
+            _common.machine(),
+            f'**Targets: {met} of {len(targets)} met** (all ratios from this one run; "time / kinlab" > 1 means '
+            "kinlab is faster).",
+            *(s.markdown() for s in sections),
+        ]
+    )
+    print(text)
+    if not (args.quick or args.no_write):
+        write_results(text)
+        print(f"\nwrote {RESULTS}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
