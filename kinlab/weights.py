@@ -402,6 +402,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
         )
     F = F[~flat]
     t, d = _segment_param(V, a, b)
+    w = _falloff(d, power)  # envelope weights: the fallback
     mass = _mass(V, F)
     comp = _components(nv, F)
     on_mesh = mass > 0
@@ -409,7 +410,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     d = np.maximum(d, 1e-9 * diag)  # a vertex on a bone gets a huge but finite heat term
 
     # Nearest visible bone(s) of every vertex on the mesh: try bones from nearest to farthest.
-    test = _Occlusion(V, F, comp) if visibility else None
+    test = _Occlusion(V, F) if visibility else None
 
     def visible(vj: np.ndarray, bj: np.ndarray) -> np.ndarray:
         return test.clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj]) if test else np.ones(len(vj), bool)
@@ -418,14 +419,16 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     sees = np.zeros((nv, k), bool)
     tested = np.zeros((nv, k), bool)
     pending = np.flatnonzero(on_mesh)
-    for r in range(k):
-        if pending.size == 0:
-            break
-        bone = order[pending, r]
-        ok = visible(pending, bone)
-        sees[pending[ok], bone[ok]] = True
-        tested[pending, bone] = True
-        pending = pending[~ok]
+    lo = 0
+    while pending.size and lo < k:  # ranks [0, 1), [1, 3), [3, 7), ...: few, growing batches
+        hi = min(2 * lo + 1, k)
+        vj = np.repeat(pending, hi - lo)
+        bj = order[pending, lo:hi].ravel()
+        ok = visible(vj, bj)
+        sees[vj[ok], bj[ok]] = True
+        tested[vj, bj] = True
+        pending = pending[~sees[pending].any(axis=1)]
+        lo = hi
     nearest = np.where(sees, d, np.inf).min(axis=1)
     close = (d <= nearest[:, None] * (1 + _TIE)) & np.isfinite(nearest)[:, None]
     vj, bj = np.nonzero(close & ~tested)  # bones (almost) as near as the nearest visible one
@@ -433,20 +436,18 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     sees[vj[ok], bj[ok]] = True
     heat = np.where(sees & close, mass[:, None] / nearest[:, None] ** 2, 0.0)
 
-    # Components from none of whose vertices a bone is visible have a singular system.
-    heated = np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) > 0
-    solve = on_mesh & heated[comp]
-    blind = np.unique(comp[on_mesh & ~heated[comp]])
-    if blind.size:
-        n_blind = int(np.isin(comp, blind).sum())
+    # A component from none of whose vertices a bone is visible would have a singular system
+    # (its Laplacian's null space, the constants, gets no heat): heat it by its nearest bones.
+    blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
+    if blind.any():
         warnings.warn(
-            f"heat weights: from no vertex of {blind.size} connected component(s) ({n_blind} vertices, first "
-            f"vertex {int(np.argmax(np.isin(comp, blind)))}) is any bone visible, so their heat system is "
-            "singular; they get envelope weights instead",
+            f"heat weights: no bone is visible from any vertex of {np.unique(comp[blind]).size} connected "
+            f"component(s) ({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}), so their heat "
+            "system is singular; they get envelope weights",
             KinlabWarning,
             stacklevel=3,
         )
-    w = _envelope(V, a, b, power)
+    solve = on_mesh & ~blind
     if solve.any():
         idx = np.flatnonzero(solve)
         L = _laplacian(V, F)[idx][:, idx]
@@ -460,12 +461,14 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
 
 class _Occlusion:
     """Segment-versus-triangle tests on a uniform grid (no BVH): each segment against the triangles
-    of its start vertex's own component that share a grid cell with it, Möller–Trumbore on those."""
+    that share a grid cell with it, Möller–Trumbore on those."""
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, comp: np.ndarray) -> None:
-        self.V, self.face_comp, self.comp = V, comp[F[:, 0]], comp
+    def __init__(self, V: np.ndarray, F: np.ndarray) -> None:
+        self.V = V
         P = V[F]
         self.o, self.e1, self.e2 = P[:, 0].T.copy(), (P[:, 1] - P[:, 0]).T.copy(), (P[:, 2] - P[:, 0]).T.copy()
+        self.normal = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # (nf, 3), for a cheap first test
+        self.offset = np.einsum("fc,fc->f", self.normal, P[:, 0])
         lo_f, hi_f = P.min(axis=1), P.max(axis=1)
         self.origin = V.min(axis=0)
         extent = (hi_f - lo_f).max(axis=1)
@@ -476,7 +479,7 @@ class _Occlusion:
             if np.prod(hi - lo + 1, axis=1).sum() <= 16 * len(F) + 1000:
                 break
             self.h *= 2
-        keys, owner = self._box_keys(lo, hi, self.face_comp)
+        keys, owner = self._box_keys(lo, hi)
         sort = np.argsort(keys, kind="stable")
         self.keys, self.faces = keys[sort], owner[sort]
 
@@ -484,48 +487,49 @@ class _Occlusion:
         return np.floor((x - self.origin) / self.h).astype(np.int64)
 
     @staticmethod
-    def _box_keys(lo: np.ndarray, hi: np.ndarray, comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hashed (cell, component) keys of every cell in the integer boxes [lo, hi] (m, 3) of
-        components comp (m,), and their box index.  Collisions only cost time: pairs are checked."""
+    def _box_keys(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hashed keys of every cell in the integer boxes [lo, hi] (m, 3), and their box index.
+        Hash collisions only cost time: every pair is checked exactly."""
         n = hi - lo + 1
         count = np.prod(n, axis=1)
         owner = np.repeat(np.arange(len(lo)), count)
         local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
         nx, ny = n[owner, 0], n[owner, 1]
         cell = lo[owner] + np.column_stack([local % nx, (local // nx) % ny, local // (nx * ny)])
-        c = cell & 0xFFFF  # 16 bits per axis, and the component above them
-        return (c[:, 0] << 32) | (c[:, 1] << 16) | c[:, 2] | (comp[owner] << 48), owner
+        c = cell & 0x1FFFFF  # 21 bits per axis
+        return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2], owner
 
     def clear(self, src: np.ndarray, Q: np.ndarray) -> np.ndarray:
         """(m,) True where the segment from vertex ``src`` to point ``Q`` (m, 3) crosses no triangle
-        of the vertex's component (triangles at the vertex and touches at either end excepted)."""
+        (triangles at the vertex and touches at either end excepted)."""
         P = self.V[src]
-        m = len(src)
-        Pt, Dt = P.T.copy(), (Q - P).T.copy()
-        blocked = np.zeros(m, bool)
-        # Split long segments into pieces of at most one cell, so each piece touches <= 8 cells.
-        pieces = np.maximum(np.ceil(np.linalg.norm(Q - P, axis=1) / self.h), 1).astype(np.int64)
-        seg = np.repeat(np.arange(m), pieces)
-        j = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-        s0, s1 = (j / pieces[seg])[:, None], ((j + 1) / pieces[seg])[:, None]
-        x0, x1 = P[seg] + s0 * (Q - P)[seg], P[seg] + s1 * (Q - P)[seg]
-        lo, hi = self._cells(np.minimum(x0, x1)), self._cells(np.maximum(x0, x1))
-        keys, piece = self._box_keys(lo, hi, self.comp[src[seg]])
-        first = np.searchsorted(self.keys, keys, "left")
-        count = np.searchsorted(self.keys, keys, "right") - first
-        # Pairs (segment, face) in chunks of bounded size.
-        cuts = np.searchsorted(np.cumsum(count), np.arange(_CHUNK, count.sum(), _CHUNK), "right")
-        for lo, hi in itertools.pairwise([0, *cuts.tolist(), len(count)]):
-            c = count[lo:hi]
-            if c.sum() == 0:
-                continue
-            pair_seg = seg[piece[lo:hi]].repeat(c)
-            start = first[lo:hi].repeat(c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
-            face = self.faces[start]
-            keep = (self.face_comp[face] == self.comp[src[pair_seg]]) & ~blocked[pair_seg]
-            pair_seg, face = pair_seg[keep], face[keep]
-            hit = _crosses(Pt[:, pair_seg], Dt[:, pair_seg], self.o[:, face], self.e1[:, face], self.e2[:, face])
-            blocked[pair_seg[hit]] = True
+        D = Q - P
+        Pt, Dt = P.T.copy(), D.T.copy()
+        blocked = np.zeros(len(src), bool)
+        # Walk all segments together, one cell-long piece at a time from the vertex outwards, and
+        # drop a segment as soon as it is blocked (usually near its vertex, by the vertex's own part).
+        pieces = np.maximum(np.ceil(np.linalg.norm(D, axis=1) / self.h), 1).astype(np.int64)
+        for j in range(int(pieces.max(initial=0))):
+            live = np.flatnonzero((pieces > j) & ~blocked)
+            if live.size == 0:
+                break
+            x0 = P[live] + (j / pieces[live])[:, None] * D[live]
+            x1 = P[live] + ((j + 1) / pieces[live])[:, None] * D[live]
+            keys, piece = self._box_keys(self._cells(np.minimum(x0, x1)), self._cells(np.maximum(x0, x1)))
+            first = np.searchsorted(self.keys, keys, "left")
+            count = np.searchsorted(self.keys, keys, "right") - first
+            cuts = np.searchsorted(np.cumsum(count), np.arange(_CHUNK, count.sum(), _CHUNK), "right")
+            for lo, hi in itertools.pairwise([0, *cuts.tolist(), len(count)]):  # bounded memory
+                c = count[lo:hi]
+                seg = live[piece[lo:hi]].repeat(c)
+                face = self.faces[first[lo:hi].repeat(c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)]
+                # Only a segment whose ends lie on opposite sides of a triangle's plane can cross it.
+                n = self.normal[face]
+                side = np.einsum("nc,nc->n", n, P[seg]) - self.offset[face]
+                across = side * (side + np.einsum("nc,nc->n", n, D[seg])) < 0
+                seg, face = seg[across], face[across]
+                hit = _crosses(Pt[:, seg], Dt[:, seg], self.o[:, face], self.e1[:, face], self.e2[:, face])
+                blocked[seg[hit]] = True
         return ~blocked
 
 
@@ -543,14 +547,16 @@ def _crosses(P: np.ndarray, d: np.ndarray, o: np.ndarray, e1: np.ndarray, e2: np
     pv = cross(d, e2)
     det = dot(e1, pv)
     scale = np.sqrt(dot(e1, e1) * dot(e2, e2) * dot(d, d))
-    ok = np.abs(det) > 1e-14 * scale  # not parallel
+    ok = np.abs(det) > 1e-9 * scale  # not (within round-off of) parallel
     inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
     tv = P - o
     u = dot(tv, pv) * inv
     qv = cross(tv, e1)
     v = dot(d, qv) * inv
     s = dot(e2, qv) * inv
-    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-6) & (s < 1 - 1e-6)
+    # Triangles grown by 1e-9 (barycentric) so that a segment through an edge or a corner is
+    # blocked by both neighbours whatever the round-off: the answer does not depend on the pose.
+    return ok & (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9) & (s > 1e-6) & (s < 1 - 1e-6)
 
 
 # --- weights helpers ---------------------------------------------------------------------------
