@@ -10,9 +10,12 @@ Automatic weights (:func:`automatic_weights`), in the rest pose:
 - ``"heat"``: bone heat (Baran & Popović 2007).  Per weighted bone ``i`` solve
   ``(-L + M H) w_i = M H p_i`` with ``L`` the cotangent Laplacian, ``M`` the lumped (barycentric)
   mass matrix, ``H_jj = k_j / d_j²`` where ``d_j`` is the distance from vertex ``j`` to the nearest
-  bone segment *visible* from it (the straight segment to its closest point crosses no triangle of
-  the vertex's own connected component) and ``k_j`` the number of bones tied at that distance, and
-  ``p_ij = 1/k_j`` for those bones.  One sparse LU factorisation serves every bone.  The result is
+  bone segment *visible* from it (the straight segment to its closest point on that bone crosses
+  no triangle of the mesh, of any part), ``k_j`` the number of bones tied at that distance, and
+  ``p_ij = 1/k_j`` for those bones (``H_jj = 0`` where no bone is visible: heat diffuses there).
+  One sparse LU factorisation serves every bone.  A part (connected component) from none of whose
+  vertices a bone is visible, e.g. a screw whose nearest bones lie inside other closed parts,
+  would make the system singular: it gets envelope weights, with a KinlabWarning.  The result is
   invariant to rigid motion and uniform scaling of mesh and skeleton together.
 - ``"envelope"``: ``w_i ∝ (d_min / d_i)^power`` with ``d_i`` the distance to bone ``i``'s segment:
   fast, ~1 along a bone, blending across its joints; ignores the surface.
@@ -40,7 +43,7 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from ._validate import as_array, as_index_array
-from .errors import KinlabValueError, KinlabWarning, ShapeError, WeightsError
+from .errors import KinlabTypeError, KinlabValueError, KinlabWarning, ShapeError, WeightsError
 from .kinematics import tails, tips
 from .skeleton import Skeleton
 from .splines import smoothstep
@@ -98,7 +101,9 @@ def automatic_weights(
     if method not in METHODS:
         raise KinlabValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
     if not isinstance(skeleton, Skeleton):
-        raise KinlabValueError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
+        raise KinlabTypeError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
+    if len(V) == 0:
+        raise ShapeError("V: expected at least one vertex, got shape (0, 3)")
     cols = np.flatnonzero(skeleton.weight_index >= 0)
     if cols.size == 0:
         raise WeightsError(
@@ -401,6 +406,13 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
             stacklevel=3,
         )
     F = F[~flat]
+    if len(F) == 0:
+        warnings.warn(
+            "F: no triangle with a non-zero area, so there is no surface for heat to diffuse on; "
+            "the weights are envelope weights",
+            KinlabWarning,
+            stacklevel=3,
+        )
     t, d = _segment_param(V, a, b)
     w = _falloff(d, power)  # envelope weights: the fallback
     mass = _mass(V, F)
@@ -437,7 +449,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     heat = np.where(sees & close, mass[:, None] / nearest[:, None] ** 2, 0.0)
 
     # A component from none of whose vertices a bone is visible would have a singular system
-    # (its Laplacian's null space, the constants, gets no heat): heat it by its nearest bones.
+    # (the constants, its Laplacian's null space, get no heat): it keeps the envelope weights.
     blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
     if blind.any():
         warnings.warn(
@@ -454,7 +466,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
         A = (-L + sp.diags(heat[idx].sum(axis=1))).tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         x = lu.solve(heat[idx])
-        x = np.clip(x, 0.0, 1.0)  # obtuse triangles can over/undershoot by round-off-sized amounts
+        x = np.clip(x, 0.0, 1.0)  # no discrete maximum principle with obtuse triangles: small overshoots
         w[idx] = x / x.sum(axis=1, keepdims=True)
     return w
 

@@ -300,8 +300,13 @@ def test_skeleton_without_weighted_bones_and_other_bad_arguments():
         kl.automatic_weights(V, F, none)
     with pytest.raises(kl.KinlabValueError, match=r"method: expected one of \['heat', 'envelope'\], got 'bbw'"):
         kl.automatic_weights(V, F, skel, "bbw")
-    with pytest.raises(kl.KinlabValueError, match="skeleton: expected a kinlab Skeleton"):
+    with pytest.raises(kl.KinlabTypeError, match="skeleton: expected a kinlab Skeleton, got ndarray"):
         kl.automatic_weights(V, F, np.eye(4))
+    with pytest.raises(kl.ShapeError, match="V: expected at least one vertex"):
+        kl.automatic_weights(np.zeros((0, 3)), np.zeros((0, 3), int), skel)
+    with pytest.warns(kl.KinlabWarning, match="F: no triangle with a non-zero area"):
+        W = kl.automatic_weights(V, np.zeros((0, 3), int), skel)
+    np.testing.assert_allclose(W, kl.automatic_weights(V, F, skel, "envelope"))
     with pytest.raises(kl.KinlabValueError, match="power: expected a positive"):
         kl.automatic_weights(V, F, skel, "envelope", power=0)
 
