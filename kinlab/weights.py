@@ -9,12 +9,13 @@ Automatic weights (:func:`automatic_weights`), in the rest pose:
 
 - ``"heat"``: bone heat (Baran & Popović 2007).  Per weighted bone ``i`` solve
   ``(-L + M H) w_i = M H p_i`` with ``L`` the cotangent Laplacian, ``M`` the lumped (barycentric)
-  mass matrix, ``H_jj = k_j / d_j²`` where ``d_j`` is the distance from vertex ``j`` to the nearest
-  bone segment *visible* from it (the straight segment to its closest point on that bone crosses
-  no triangle of the mesh, of any part), ``k_j`` the number of bones tied at that distance, and
-  ``p_ij = 1/k_j`` for those bones (``H_jj = 0`` where no bone is visible: heat diffuses there).
-  One sparse LU factorisation serves every bone.  A part (connected component) from none of whose
-  vertices a bone is visible, e.g. a screw whose nearest bones lie inside other closed parts,
+  mass matrix and ``H`` diagonal: ``H_jj = k_j / d_j²`` with ``d_j`` the distance from vertex ``j``
+  to its nearest bone segment and ``k_j`` the number of bones tied at that distance, counting
+  only those *visible* from the vertex (the straight segment to the bone's closest point crosses
+  no triangle of the mesh, of any part); ``p_ij = 1/k_j`` for those bones.  Where the nearest
+  bone is hidden ``H_jj = 0`` and the weights come by diffusion from the neighbours.  One sparse
+  LU factorisation serves every bone.  A part (connected component) from none of whose vertices
+  the nearest bone is visible, e.g. a screw whose nearest bones lie inside other closed parts,
   would make the system singular: it gets envelope weights, with a KinlabWarning.  The result is
   invariant to rigid motion and uniform scaling of mesh and skeleton together.
 - ``"envelope"``: ``w_i ∝ (d_min / d_i)^power`` with ``d_i`` the distance to bone ``i``'s segment:
@@ -88,14 +89,14 @@ def automatic_weights(
     skeleton    bones with ``weight_index >= 0`` get columns (see the module docstring)
     method      "heat" (bone heat diffusion) or "envelope" (distance-to-segment falloff)
     sparse      return a scipy CSR matrix (``linear_blend_skinning`` takes it as it is)
-    visibility  heat only: a bone heats a vertex only if visible from it (False: nearest bone)
+    visibility  heat only: the nearest bone heats a vertex only if visible from it
     power       envelope falloff exponent (also used where heat falls back to the envelope)
     threshold   weights below it are set to 0 and rows renormalised (keeps the result sparse)
     returns     (nv, skeleton.n_weights), non-negative, rows summing to 1
 
     Heat falls back to envelope weights, with a KinlabWarning, on a connected component from
-    none of whose vertices any bone is visible (its heat system would be singular); vertices in
-    no (non-degenerate) triangle get envelope weights silently.
+    none of whose vertices the nearest bone is visible (its heat system would be singular);
+    vertices in no (non-degenerate) triangle get envelope weights silently.
     """
     V, F = _check_mesh(V, F)
     if method not in METHODS:
@@ -421,41 +422,24 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     diag = np.linalg.norm(np.ptp(np.vstack([V, a, b]), axis=0))
     d = np.maximum(d, 1e-9 * diag)  # a vertex on a bone gets a huge but finite heat term
 
-    # Nearest visible bone(s) of every vertex on the mesh: try bones from nearest to farthest.
-    test = _Occlusion(V, F) if visibility else None
-
-    def visible(vj: np.ndarray, bj: np.ndarray) -> np.ndarray:
-        return test.clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj]) if test else np.ones(len(vj), bool)
-
-    order = np.argsort(d, axis=1, kind="stable")
-    sees = np.zeros((nv, k), bool)
-    tested = np.zeros((nv, k), bool)
-    pending = np.flatnonzero(on_mesh)
-    lo = 0
-    while pending.size and lo < k:  # ranks [0, 1), [1, 3), [3, 7), ...: few, growing batches
-        hi = min(2 * lo + 1, k)
-        vj = np.repeat(pending, hi - lo)
-        bj = order[pending, lo:hi].ravel()
-        ok = visible(vj, bj)
-        sees[vj[ok], bj[ok]] = True
-        tested[vj, bj] = True
-        pending = pending[~sees[pending].any(axis=1)]
-        lo = hi
-    nearest = np.where(sees, d, np.inf).min(axis=1)
-    close = (d <= nearest[:, None] * (1 + _TIE)) & np.isfinite(nearest)[:, None]
-    vj, bj = np.nonzero(close & ~tested)  # bones (almost) as near as the nearest visible one
-    ok = visible(vj, bj)
-    sees[vj[ok], bj[ok]] = True
-    heat = np.where(sees & close, mass[:, None] / nearest[:, None] ** 2, 0.0)
+    # Heat from a vertex's nearest bone(s), and only if visible (as Baran & Popović): a farther
+    # bone seen through a gap must not pull a part whose nearest bone is hidden.
+    nearest = d.min(axis=1)
+    vj, bj = np.nonzero((d <= nearest[:, None] * (1 + _TIE)) & on_mesh[:, None])
+    if visibility:
+        seen = _Occlusion(V, F).clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj])
+        vj, bj = vj[seen], bj[seen]
+    heat = np.zeros((nv, k))
+    heat[vj, bj] = mass[vj] / nearest[vj] ** 2
 
     # A component from none of whose vertices a bone is visible would have a singular system
     # (the constants, its Laplacian's null space, get no heat): it keeps the envelope weights.
     blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
     if blind.any():
         warnings.warn(
-            f"heat weights: no bone is visible from any vertex of {np.unique(comp[blind]).size} connected "
-            f"component(s) ({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}), so their heat "
-            "system is singular; they get envelope weights",
+            f"heat weights: from no vertex of {np.unique(comp[blind]).size} connected component(s) "
+            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
+            "so their heat system is singular; they get envelope weights",
             KinlabWarning,
             stacklevel=3,
         )

@@ -235,7 +235,7 @@ def test_blind_component_falls_back_to_envelope_with_a_warning(monkeypatch):
     monkeypatch.setattr(kw._Occlusion, "clear", lambda self, src, Q: clear(self, src, Q) & ~second[src])
     with pytest.warns(
         kl.KinlabWarning,
-        match=r"no bone is visible from any vertex of 1 connected component\(s\) \(110 vertices, first: vertex 374\)",
+        match=r"from no vertex of 1 connected component\(s\) \(110 vertices, first: vertex 374\) is the nearest",
     ):
         W = kl.automatic_weights(V, F, skel)
     np.testing.assert_allclose(W[second], kl.automatic_weights(V, F, skel, "envelope")[second])
