@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -11,9 +12,10 @@ import numpy as np
 from . import __version__
 from .demo import demo_rig, demo_rigs
 from .errors import KinlabError
-from .io import read_rig
+from .io import read_rig, write_dmat
 from .kinematics import forward_kinematics, tips
 from .rig import Rig
+from .weights import automatic_weights, prune
 
 
 def animation_report(rig: Rig, fps: float = 30.0) -> str:
@@ -63,6 +65,29 @@ def _cmd_rigs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_weights(args: argparse.Namespace) -> int:
+    rig = demo_rig(args.rig[5:]) if args.rig.startswith("demo:") else read_rig(args.rig)
+    if rig.vertices is None or rig.faces is None:
+        print(f"kinlab weights: error: rig {args.rig} has no triangle mesh to weight", file=sys.stderr)
+        return 1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        W = automatic_weights(rig.vertices, rig.faces, rig.skeleton, args.method)
+        if args.prune:
+            W = prune(W, args.prune)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    print(f"{args.method} weights: {W.shape[0]} vertices x {W.shape[1]} columns, {np.count_nonzero(W)} non-zero")
+    if rig.weights is not None:
+        agree = np.mean(W.argmax(axis=1) == rig.weights.argmax(axis=1))
+        diff = np.abs(W - rig.weights).mean()
+        print(f"against the rig's weights: argmax agreement {agree:.1%}, mean |difference| {diff:.4f}")
+    if args.out:
+        write_dmat(args.out, W)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kinlab", description="kinlab: character animation and kinematics for teaching."
@@ -79,6 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("rig", help="path to a rig .json file")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("weights", help="automatic skinning weights (bone heat or envelope) for a rig's mesh")
+    p.add_argument("rig", help="path to a rig .json file, or demo:NAME for a built-in rig")
+    p.add_argument("--method", default="heat", choices=["heat", "envelope"], help="weighting method (default heat)")
+    p.add_argument("--prune", type=int, default=0, metavar="K", help="keep at most K influences per vertex")
+    p.add_argument("-o", "--out", help="write the weights to this .dmat file")
+    p.set_defaults(func=_cmd_weights)
 
     p = sub.add_parser("rigs", help="list the built-in demo rigs")
     p.set_defaults(func=_cmd_rigs)

@@ -457,3 +457,17 @@ def test_post_processing_bad_input():
         kl.smooth(W, [[0, 1, 3]])
     with pytest.warns(kl.KinlabWarning, match="1 rows .* cannot be normalised"):
         kl.normalize(np.array([[0.0, 0.0], [0.2, 0.2]]))
+
+
+def test_cli_weights_writes_a_dmat_the_rig_reader_takes(tmp_path, capsys):
+    from kinlab.cli import main
+
+    out = tmp_path / "w.dmat"
+    assert main(["weights", "demo:finger", "--prune", "2", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "heat weights: 1466 vertices x 4 columns" in text and "argmax agreement" in text
+    W = kl.read_dmat(out)
+    rig = kl.demo_rig("finger")
+    np.testing.assert_allclose(W, kl.prune(kl.automatic_weights(rig.vertices, rig.faces, rig.skeleton), 2))
+    assert main(["weights", "demo:dragon"]) == 1
+    assert "demo rig 'dragon' does not exist" in capsys.readouterr().err
