@@ -8,10 +8,10 @@ Minimises, over poses inside the joint limits,
 axis by axis; an optional pull towards the start pose ``a₀``, in radians).  Each iteration
 solves the damped Gauss–Newton system on the joints free to move (a joint at a limit and pushed
 outwards is held), caps the largest joint turn, clamps the step to the limits and keeps it when
-the energy drops (Nielsen's damping update).  A solve that stalls short of its targets (a local
-minimum, or a target out of reach) is retried from a few fixed pseudo-random poses and keeps the
-best.  :func:`solve_ik_batch` runs the same iteration on many problems at once, vectorised over
-the batch; problems drop out of the arrays as they finish.
+the energy drops (then the damping shrinks; otherwise it grows, ever faster).  A solve that
+stalls short of its targets (a local minimum, or a target out of reach) is retried from a few
+fixed pseudo-random poses and keeps the best.  :func:`solve_ik_batch` runs the same iteration on
+many problems at once, vectorised over the batch; problems drop out of the arrays as they finish.
 """
 
 from __future__ import annotations
@@ -401,7 +401,7 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
         trial = evaluate(x_try, target)
         E2 = trial[4]
         accept = E2 < E
-        # Halve the damping on success (Gauss-Newton near a solution), raise it ever faster on failure.
+        # Less damping after a success (Gauss-Newton near a solution), ever more after failures.
         mu = mu * np.where(accept, _DOWN, nu)
         nu = np.where(accept, 2.0, 2 * nu)
         stalled = (accept & (E - E2 <= _FTOL * E)) | (big == 0) | (mu > _MU_MAX)

@@ -238,3 +238,18 @@ def test_bad_inputs_name_the_field():
         kl.solve_ik_batch(skel, [ok], [3])
     with pytest.raises(kl.ShapeError, match=r"a0"):
         kl.solve_ik_batch(skel, [[ok]] * 2, [3], a0=np.zeros((3, 4, 3)))
+
+
+def test_batched_orientations_per_problem_equal_one_by_one():
+    rig = kl.demo_rig("robot-arm")
+    skel = rig.skeleton
+    poses = random_poses(skel, 3, seed=9)
+    T = kl.forward_kinematics(skel, poses)
+    tips = kl.tips(skel, [5], T=T)  # (3, 1, 3)
+    frames = (T[:, 5] @ skel.rest_T[5])[:, None, :3, :3]  # (3, 1, 3, 3)
+    for o in (frames[..., 0], frames):  # directions (3, 1, 3), rotations (3, 1, 3, 3)
+        batch = kl.solve_ik_batch(rig, tips, orientations=o)
+        assert batch.residual.max() <= 1e-6 and batch.orientation_error.max() <= 1e-4
+        for i in range(3):
+            one = kl.solve_ik(rig, tips[i], orientations=o[i])
+            np.testing.assert_allclose(batch.angles[i], one.angles, atol=1e-6)
