@@ -138,7 +138,8 @@ def solve_ik_batch(
     """:func:`solve_ik` for B problems on one skeleton at once, vectorised over the batch.
 
     targets       (B, k, 3) target tips per problem
-    orientations  (k, 3) / (k, 3, 3) shared, or (B, k, 3) / (B, k, 3, 3) one per problem
+    orientations  (k, 3) / (k, 3, 3) shared, or (B, k, 3) / (B, k, 3, 3) one per problem (the
+                  per-problem reading wins when both fit, i.e. a (3, 3, 3) array with B = k = 3)
     a0            (n, 3) shared start pose or (B, n, 3) one per problem; default the skeleton's pose
     callback      ``callback(iteration, angles (B, n, 3), energy (B,))``
     returns       :class:`IKResult` with a leading B axis on every field (``reason`` a (B,) str array)
