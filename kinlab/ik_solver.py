@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from ._validate import as_array, as_index_array
 from .errors import KinlabTypeError, KinlabValueError, ShapeError
-from .jacobian import _Chain, _structure, _tip_items
+from .jacobian import _chain, _structure, _tip_items
 from .rig import Rig
 from .skeleton import Skeleton
 
@@ -262,7 +262,7 @@ class _Problem:
         lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
         st = _structure(skeleton)
         free_q = st.free_q
-        self.chain = _Chain(skeleton, item_bone, local, free_q, self.sqrt_w if self.weighted else None)
+        self.chain = _chain(skeleton, item_bone, local, True, self.sqrt_w if self.weighted else None)
         theta0 = np.broadcast_to(st.theta(np.clip(start, lo, hi)), (B, 3 * n))
         self.limits = skeleton.xzx_min, skeleton.xzx_max
         self.all_free = free_q.size == 3 * n
@@ -349,6 +349,9 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
             it,
             why,
         )
+        if stop.all():  # the common end of a single solve: nothing left to carry on
+            run = run[:0]
+            return
         keep = ~stop
         run, target, ref, mu, nu = run[keep], target[keep], ref[keep], mu[keep], nu[keep]
         state = [s[keep] for s in state]

@@ -93,6 +93,7 @@ class _Structure:
         # Joint limits in the same order, radians; joints with equal limits are pinned.
         self.q_lo, self.q_hi = (self.theta(lim.ravel()) for lim in (skeleton.xzx_min, skeleton.xzx_max))
         self.free_q = np.flatnonzero(self.q_lo < self.q_hi)
+        self.chains: dict[tuple, _Chain] = {}  # recent end-effector sets, see _chain()
 
     def theta(self, a: np.ndarray) -> np.ndarray:
         """Stacked poses (..., 3n) in degrees -> virtual-joint angles (..., 3n) in radians."""
@@ -206,6 +207,20 @@ class _Chain:
         t = flat[..., self.col_tail]  # (..., nc, 1, 3)
         lever = p[..., None, :, :] - (t if self.lever_w is None else t * self.lever_w)  # (..., nc, m, 3)
         return (lever @ W) * self.mask
+
+
+def _chain(skeleton: Skeleton, bones: np.ndarray, local: np.ndarray, free: bool, scale: np.ndarray | None) -> _Chain:
+    """A :class:`_Chain` for these items, differentiating the free joints (``free``) or all of them;
+    the last few are kept with the skeleton's structure, as a rig is usually solved again and again
+    for the same end effectors (dragging a target)."""
+    st = _structure(skeleton)
+    key = (bones.tobytes(), local.tobytes(), free, None if scale is None else scale.tobytes())
+    chain = st.chains.get(key)
+    if chain is None:
+        if len(st.chains) >= 8:
+            st.chains.pop(next(iter(st.chains)))
+        chain = st.chains[key] = _Chain(skeleton, bones, local, st.free_q if free else None, scale)
+    return chain
 
 
 def _schedules(parent: np.ndarray) -> tuple[list, list]:
