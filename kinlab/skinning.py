@@ -101,17 +101,22 @@ def linear_blend_skinning(
     St = np.ones((13, S.shape[0]))
     St[:12] = S.T
     if sp.issparse(W):
-        B = np.ascontiguousarray((W @ St.T).T)  # (13, nv)
+        P = W @ St.T  # (nv, 13) from scipy's sparse x dense product
         wmin = W.data.min(initial=0.0)
+        sums = P[:, 12]
+        # Row-major blend: a per-vertex einsum beats transposing it for the blocked apply below.
+        posed = np.einsum("vck,vc->vk", P[:, :9].reshape(-1, 3, 3), V) + P[:, 9:12]
     else:
-        B = St @ W.T  # (13, nv); this orientation is the fast one for OpenBLAS
+        with np.errstate(invalid="ignore", over="ignore"):  # inf weights: reported below
+            B = St @ W.T  # (13, nv); this orientation is the fast one for OpenBLAS
         wmin = W.min(initial=0.0) if check else 0.0
-    sums = B[12]
-    if not sp.issparse(W) and not np.isfinite(sums).all():
-        as_array(W, "W", (None, None))  # dense W has NaN/inf: this names the entry
+        sums = B[12]  # _apply_blended leaves this row alone
+        if not np.isfinite(sums).all():
+            as_array(W, "W", (None, None))  # W has NaN/inf: this names the entry
+        posed = _apply_blended(B, V)
     if check:
         _report_weights(W, wmin, sums)
-    return _apply_blended(B, V)
+    return posed
 
 
 _BLOCK = 4096  # vertices per block in _apply_blended: the block's temporaries stay in L2

@@ -137,3 +137,28 @@ class TestErrors:
             kl.rigid_skinning(self.V, self.skel, self.T, [0, 7, 0, 0])
         with pytest.raises(kl.WeightsError, match="expected 4 entries"):
             kl.rigid_skinning(self.V, self.skel, self.T, [0, 1])
+
+
+def test_lbs_many_vertices_crosses_blocks():
+    # More vertices than one block of the blocked apply, with a ragged last block.
+    from kinlab.skinning import _BLOCK
+
+    rng = np.random.default_rng(5)
+    skel = kl.demo_rig("character").skeleton.at(rng.uniform(-40, 40, (15, 3)))
+    nv = 2 * _BLOCK + 17
+    V = rng.normal(size=(nv, 3))
+    W = random_weights(rng, nv, skel.n_weights, k=3)
+    T = kl.forward_kinematics(skel)
+    ref = lbs_loop(V, skel.weight_index, T, W)
+    for Wx in (W, np.asfortranarray(W), sp.csr_matrix(W)):
+        np.testing.assert_allclose(kl.linear_blend_skinning(V, skel, T, Wx), ref, atol=1e-10)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_lbs_rejects_non_finite_weights_even_unchecked(bad):
+    skel = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    W = np.full((5, 2), 0.5)
+    W[3, 1] = bad
+    for check in (True, False):
+        with pytest.raises(kl.KinlabError, match=r"W: NaN or inf at index \(3, 1\)"):
+            kl.linear_blend_skinning(np.zeros((5, 3)), skel, kl.forward_kinematics(skel), W, check=check)
