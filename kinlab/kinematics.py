@@ -27,11 +27,16 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     if a.ndim > 3:
         raise ValueError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
     plan = _plan(skeleton)
-    # Bone-major layout (n, P, 4, 4): each bone's poses are one contiguous block.
-    T = _local_transforms(plan, np.moveaxis(a.reshape(-1, n, 3), 1, 0))
+    # Bone-major layout (n, P, 4, 4), bones in the plan's depth order: each bone's poses are one
+    # contiguous block and each tree level one contiguous range.
+    single = a.ndim == 2
+    a = np.moveaxis(a.reshape(-1, n, 3), 1, 0)
+    T = _local_transforms(plan, a if plan.perm is None else a[plan.perm])
     for dst, src in plan.schedule(T.shape[1]):
         T[dst] = T[src] @ T[dst]
-    T = T[:, 0] if a.ndim == 2 else np.ascontiguousarray(np.moveaxis(T, 0, 1))
+    if plan.perm is not None:
+        T = T[plan.inv]
+    T = T[:, 0] if single else np.ascontiguousarray(np.moveaxis(T, 0, 1))
     if root_T is not None:
         T = as_array(root_T, "root_T", (4, 4)) @ T
     return T
@@ -78,7 +83,8 @@ def _local_transforms(plan: _Plan, a: np.ndarray) -> np.ndarray:
 class _Plan:
     """Per-skeleton FK structure, built once and cached on the (read-only) skeleton.
 
-    ``K`` (n, q, 12): bone i's local 3x4 transform is ``monomials @ K[i]`` (see _local_transforms).
+    Bones are handled in depth order ``perm`` (None when that is the given order; ``inv`` undoes it).
+    ``K`` (n, q, 12): bone perm[k]'s local 3x4 transform is ``monomials @ K[k]`` (see _local_transforms).
     Two schedules compose ``T[i] = T[parent[i]] · T[i]`` without a per-bone Python loop; each step
     is one batched matmul ``T[dst] = T[src] @ T[dst]`` (index ranges become slices):
     - ``levels``: one step per tree depth (bones of depth d take their parent's finished product),
@@ -91,16 +97,25 @@ class _Plan:
     STEP_COST = 100
 
     def __init__(self, skeleton: Skeleton) -> None:
-        parent = skeleton.parent
-        Q, t = skeleton.rest_T[:, :3, :3], skeleton.rest_T[:, :3, 3]
+        depth = np.zeros(skeleton.n_bones, dtype=np.int64)
+        for i in skeleton.order.tolist():
+            if skeleton.parent[i] >= 0:
+                depth[i] = depth[skeleton.parent[i]] + 1
+        # Work in depth order (perm[k] = the bone at position k), so that levels are slices.
+        perm = np.argsort(depth, kind="stable")
+        identity = bool((perm == np.arange(perm.size)).all())
+        self.perm = None if identity else perm
+        self.inv = None if identity else np.argsort(perm)
+        parent = (
+            skeleton.parent if identity else np.where(skeleton.parent[perm] >= 0, self.inv[skeleton.parent[perm]], -1)
+        )
+        depth = depth[perm]
+        rest = skeleton.rest_T[perm]
+        Q, t = rest[:, :3, :3], rest[:, :3, 3]
         QEQ = np.einsum("nij,qjk,nlk->nqil", Q, _E[_MONOMIALS], Q)  # (n, q, 3, 3): Q E Qᵀ
         K = np.concatenate([QEQ, -np.einsum("nqij,nj->nqi", QEQ, t)[..., None]], axis=-1)  # [QEQᵀ | -QEQᵀ t]
         K[:, 0, :, 3] += t  # the constant monomial
         self.K = K.reshape(len(parent), len(_MONOMIALS), 12)
-        depth = np.zeros(parent.shape[0], dtype=np.int64)
-        for i in skeleton.order.tolist():
-            if parent[i] >= 0:
-                depth[i] = depth[parent[i]] + 1
         self.levels = [
             (_as_slice(b), _as_slice(parent[b]))
             for b in (np.flatnonzero(depth == d) for d in range(1, int(depth.max(initial=0)) + 1))
