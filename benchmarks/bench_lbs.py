@@ -121,3 +121,55 @@ def run(quick: bool = False) -> Section:
         igl_note + ". Times are medians of interleaved rounds; every route is checked against the per-bone loop first.",
     )
     return sec
+
+
+_PROBE = """
+import json, sys
+sys.path[:0] = [{bench!r}, {root!r}]
+import numpy as np, kinlab as kl, bench_lbs
+from _common import compare
+skel, T, V, W, W4 = bench_lbs.setup({nv})
+S3 = kl.stack_transforms(skel, T).reshape(-1, 4, 3)
+res = compare({{"kinlab": lambda: kl.linear_blend_skinning(V, skel, T, W),
+               "einsum": lambda: bench_lbs.gemm_einsum_lbs(V, S3, W)}}, repeats={repeats})
+try:
+    from threadpoolctl import threadpool_info
+    arch = threadpool_info()[0]["architecture"]
+except Exception:
+    arch = "?"
+print(json.dumps({{k: v.median for k, v in res.items()}} | {{"arch": arch}}))
+"""
+
+
+def openblas_probe(quick: bool = False) -> str:
+    """Dense LBS under OpenBLAS settings, each in a fresh process (they are read at load time)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    code = _PROBE.format(
+        bench=str(here), root=str(here.parent), nv=20_000 if quick else 100_000, repeats=5 if quick else 15
+    )
+    base = {k: v for k, v in os.environ.items() if not k.startswith("OPENBLAS")}
+    variants = [
+        ("as this run", dict(os.environ)),
+        ("no OPENBLAS_* set", base),
+        ("OPENBLAS_NUM_THREADS=1", base | {"OPENBLAS_NUM_THREADS": "1"}),
+        ("OPENBLAS_CORETYPE=Haswell", base | {"OPENBLAS_CORETYPE": "Haswell"}),
+        ("OPENBLAS_CORETYPE=SkylakeX", base | {"OPENBLAS_CORETYPE": "SkylakeX"}),
+        ("OPENBLAS_L2_SIZE=2097152", base | {"OPENBLAS_L2_SIZE": "2097152"}),
+    ]
+    rows = []
+    for label, env in variants:
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=False)
+        if out.returncode:
+            rows.append([label, "failed", out.stderr.strip().splitlines()[-1][:80], "", ""])
+            continue
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(
+            [label, r["arch"], fmt_time(r["kinlab"]), fmt_time(r["einsum"]), f"{r['einsum'] / r['kinlab']:.2f}×"]
+        )
+    return table(["OpenBLAS environment", "kernel", "kinlab dense LBS", "numpy W@S + einsum", "ratio"], rows)

@@ -3,6 +3,7 @@
     python benchmarks/run.py            # everything (~5-10 min on 2 cores); writes benchmarks/RESULTS.md
     python benchmarks/run.py --quick    # smaller problems, prints only
     python benchmarks/run.py --only lbs fk
+    python benchmarks/run.py --blas-threads 1   # OPENBLAS_NUM_THREADS=1 (steadier on a shared 2-core box)
 
 Peers come from the ``bench`` extra (``pip install -e .[bench]``); a missing one is reported and skipped.
 Times are medians of interleaved repeats, so load from other processes hits every candidate alike.
@@ -11,10 +12,14 @@ Times are medians of interleaved repeats, so load from other processes hits ever
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+if "--blas-threads" in sys.argv[:-1]:  # OpenBLAS reads this once, when numpy loads it: set it first
+    os.environ["OPENBLAS_NUM_THREADS"] = sys.argv[sys.argv.index("--blas-threads") + 1]
 
 import _common  # first: puts the source tree on sys.path
 import bench_fk
@@ -44,6 +49,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--quick", action="store_true", help="smaller problems and fewer repeats; do not write RESULTS.md")
     p.add_argument("--only", nargs="+", choices=sorted(SUITES), default=list(SUITES), help="run only these suites")
     p.add_argument("--no-write", action="store_true", help="print, but do not update benchmarks/RESULTS.md")
+    p.add_argument("--blas-threads", type=int, help="set OPENBLAS_NUM_THREADS for this run")
     args = p.parse_args(argv)
     date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
     command = (
