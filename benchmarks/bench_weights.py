@@ -96,6 +96,7 @@ def quality_section() -> list[str]:
         "| wall s |",
         "|---|---|---|---|---|---|---|",
     ]
+    notes = []
     rng = np.random.default_rng(0)
     for path in paths:
         rig = kl.read_rig(path)
@@ -115,9 +116,8 @@ def quality_section() -> list[str]:
                 f"| {path.stem} | {len(rig.vertices)} | {method} | {agree:.1%} | {mad:.4f} | {mean:.2%} / {worst:.1%} "
                 f"| {wall:.2f} |"
             )
-            for w in caught:
-                lines.append(f"|  |  | ({method} warned: {w.message}) | | | | |")
-    return lines
+            notes += [f'- {path.stem}, {method}: warned "{w.message}"' for w in caught]
+    return [*lines, "", *notes]
 
 
 def main() -> None:

@@ -79,6 +79,41 @@ def test_cotangent_laplacian_is_exact_on_linear_functions_of_a_planar_mesh():
     np.testing.assert_allclose((L @ f)[interior], 0, atol=1e-10)
 
 
+# --- the visibility test --------------------------------------------------------------------------
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.3, 1.0, 4.0]))
+def test_grid_visibility_equals_brute_force_over_all_triangles(seed, cell):
+    """The grid only chooses which triangles to test; the answer must be that of all of them,
+    here found by solving P + s·D = o + u·e1 + v·e2 for every (segment, triangle) pair."""
+    rng = np.random.default_rng(seed)
+    parts = [kl.tube_mesh(rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3), 0.3, n_around=8, n_along=4) for _ in range(3)]
+    V = np.vstack([p[0] for p in parts])
+    F = np.vstack([p[1] + i * len(parts[0][0]) for i, p in enumerate(parts)])
+    src = rng.integers(0, len(V), 300)
+    Q = rng.uniform(-1.5, 1.5, (300, 3))
+    old = kw._CELL
+    try:
+        kw._CELL = cell
+        clear = kw._Occlusion(V, F).clear(src, Q)
+    finally:
+        kw._CELL = old
+    P, D = V[src], Q - V[src]
+    T = V[F]
+    A = np.stack(
+        np.broadcast_arrays(D[:, None], -(T[None, :, 1] - T[None, :, 0]), -(T[None, :, 2] - T[None, :, 0])), -1
+    )
+    rhs = T[None, :, 0] - P[:, None]
+    ok = np.abs(np.linalg.det(A)) > 1e-12
+    sol = np.linalg.solve(np.where(ok[..., None, None], A, np.eye(3)), rhs[..., None])[..., 0]
+    s, u, v = sol[..., 0], sol[..., 1], sol[..., 2]
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-6) & (s < 1 - 1e-6)
+    hit &= ~(F[None] == src[:, None, None]).any(axis=2)  # a triangle at the start vertex never blocks
+    np.testing.assert_array_equal(clear, ~hit.any(axis=1))
+    assert 0.1 < clear.mean() < 0.9  # both answers occur
+
+
 # --- automatic weights ---------------------------------------------------------------------------
 
 
