@@ -397,7 +397,7 @@ def _envelope(V: np.ndarray, a: np.ndarray, b: np.ndarray, power: float) -> np.n
 
 
 def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool) -> np.ndarray:
-    nv, k = len(V), len(a)
+    """Bone-heat weights (nv, k) for segments a->b (k, 3); warnings name the caller's indices."""
     flat = _degenerate(V, F)
     if flat.any():
         warnings.warn(
@@ -406,14 +406,41 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
             KinlabWarning,
             stacklevel=3,
         )
-    F = F[~flat]
-    if len(F) == 0:
+    if flat.all():
         warnings.warn(
             "F: no triangle with a non-zero area, so there is no surface for heat to diffuse on; "
             "the weights are envelope weights",
             KinlabWarning,
             stacklevel=3,
         )
+    # Coincident vertices (a mesh split at UV seams, say) are one point of the surface: weld them,
+    # so that heat flows across the seam and both copies get the same weights (no cracks).
+    # "Coincident" is within 1e-9 of the mesh size, so round-off cannot split a pair.
+    pairs = cKDTree(V).query_pairs(1e-9 * np.linalg.norm(np.ptp(V, axis=0)), output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(V), len(V)))
+    weld = connected_components(graph, directed=False)[1]
+    first = np.full(weld.max() + 1, len(V))
+    np.minimum.at(first, weld, np.arange(len(V)))
+    Vw = V[first]  # each welded vertex at the position of its first copy
+    w, blind, comp = _heat_welded(Vw, weld[F[~flat]], a, b, power, visibility)
+    blind = blind[weld]
+    if blind.any():
+        warnings.warn(
+            f"heat weights: from no vertex of {np.unique(comp[weld][blind]).size} connected component(s) "
+            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
+            "so their heat system is singular; they get envelope weights",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    return w[weld]
+
+
+def _heat_welded(
+    V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Heat weights (nv, k) on a mesh of distinct vertices and non-degenerate triangles; also the
+    (nv,) mask of vertices left with envelope weights for a blind component, and component labels."""
+    nv, k = len(V), len(a)
     t, d = _segment_param(V, a, b)
     w = _falloff(d, power)  # envelope weights: the fallback
     mass = _mass(V, F)
@@ -435,14 +462,6 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     # A component from none of whose vertices a bone is visible would have a singular system
     # (the constants, its Laplacian's null space, get no heat): it keeps the envelope weights.
     blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
-    if blind.any():
-        warnings.warn(
-            f"heat weights: from no vertex of {np.unique(comp[blind]).size} connected component(s) "
-            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
-            "so their heat system is singular; they get envelope weights",
-            KinlabWarning,
-            stacklevel=3,
-        )
     solve = on_mesh & ~blind
     if solve.any():
         idx = np.flatnonzero(solve)
@@ -452,7 +471,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
         x = lu.solve(heat[idx])
         x = np.clip(x, 0.0, 1.0)  # no discrete maximum principle with obtuse triangles: small overshoots
         w[idx] = x / x.sum(axis=1, keepdims=True)
-    return w
+    return w, blind, comp
 
 
 class _Occlusion:

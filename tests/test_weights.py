@@ -251,6 +251,22 @@ def test_mesh_with_a_hole_and_a_non_manifold_edge():
     assert W[-1].argmax() == W[e].sum(axis=0).argmax()  # the fin follows the bone of its edge
 
 
+def test_a_mesh_split_at_a_seam_is_welded_back():
+    """Exporters split vertices at UV seams; the copies must not get different weights (cracks)."""
+    V, F, skel = chain_rig()
+    seam = np.flatnonzero(np.arange(len(V) - 2) % N_AROUND == 0)  # one line of ring vertices
+    copy = np.arange(len(V))
+    copy[seam] = len(V) + np.arange(len(seam))  # faces on one side of the seam use copies
+    side = (F % N_AROUND == N_AROUND - 1).any(axis=1) & (F < len(V) - 2).all(axis=1)
+    F2 = np.where(side[:, None], copy[F], F)
+    V2 = np.vstack([V, V[seam]])
+    assert np.bincount(F2.ravel(), minlength=len(V2))[len(V) :].min() > 0  # really split
+    W = kl.automatic_weights(V, F, skel)
+    W2 = kl.automatic_weights(V2, F2, skel)
+    np.testing.assert_array_equal(W2[len(V) :], W2[seam])
+    np.testing.assert_allclose(W2[: len(V)], W, atol=1e-12)
+
+
 def test_isolated_vertices_get_envelope_weights_silently():
     V, F, skel = chain_rig()
     V = np.vstack([V, [[0.05, 0.2, 0.0], [0.95, 0.2, 0.0]]])  # in no triangle
@@ -267,7 +283,7 @@ def test_blind_component_falls_back_to_envelope_with_a_warning(monkeypatch):
     V, F = np.vstack([V, V2]), np.vstack([F, F2 + len(V)])
     second = np.arange(len(V)) >= len(V) - len(V2)
     clear = kw._Occlusion.clear
-    monkeypatch.setattr(kw._Occlusion, "clear", lambda self, src, Q: clear(self, src, Q) & ~second[src])
+    monkeypatch.setattr(kw._Occlusion, "clear", lambda self, src, Q: clear(self, src, Q) & (self.V[src, 1] < 0.5))
     with pytest.warns(
         kl.KinlabWarning,
         match=r"from no vertex of 1 connected component\(s\) \(110 vertices, first: vertex 374\) is the nearest",
@@ -423,6 +439,7 @@ def test_prune_warns_when_locked_weights_exceed_k():
     np.testing.assert_allclose(P, [[0.25, 0.25, 0, 0]] * 2)  # locked weights never change
 
 
+@pytest.mark.filterwarnings("ignore::kinlab.errors.KinlabWarning")  # rows with only locked weights
 @settings(max_examples=25, deadline=None)
 @given(weights_and_locks(max_rows=1000), st.integers(0, 4), st.floats(0.1, 1.0))
 def test_smooth_stays_a_partition_of_unity_and_smooths(data, iterations, step):
