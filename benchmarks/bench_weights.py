@@ -11,6 +11,7 @@ the joint limits relative to the mesh's bounding-box diagonal.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 import warnings
@@ -75,7 +76,7 @@ def speed_section() -> list[str]:
     lines = [
         f"Procedural creature: {len(V)} vertices, {len(F)} faces, {skel.n_weights} bones (20 overlapping tubes).",
         "",
-        "| method | wall s (best of 3) | CPU s | target |",
+        "| method | wall s (best of 3) | CPU s (best of 3) | target |",
         "|---|---|---|---|",
     ]
     for method in ("heat", "envelope"):
@@ -121,7 +122,8 @@ def quality_section() -> list[str]:
 
 
 def main() -> None:
-    print("### Speed")
+    load = os.getloadavg()[0]
+    print(f"### Speed ({os.cpu_count()} CPUs, 1-minute load average {load:.1f} at the start)")
     print("\n".join(speed_section()))
     print("\n### Quality against the course rigs' .dmat weights (20 random poses within the joint limits)")
     print("\n".join(quality_section()))
