@@ -205,7 +205,6 @@ def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = Non
         keep = np.zeros(W.shape, bool)
         np.put_along_axis(keep, top, True, axis=1)
         W = np.where(keep | held, W, 0.0)
-    W = np.where(W > 0, W, 0.0)
     return _like(_renormalize(W, lock), was_sparse)
 
 
@@ -229,7 +228,7 @@ def smooth(
     returns     like W
     """
     W, was_sparse = _dense_weights(W)
-    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W's rows")
+    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W (a row per vertex)")
     iterations = int(as_array(iterations, "iterations", (), dtype=np.int64))
     if iterations < 0:
         raise KinlabValueError(f"iterations: expected a count >= 0, got {iterations}")
@@ -584,10 +583,10 @@ def _dense_weights(W: object) -> tuple[np.ndarray, bool]:
             raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
     else:
         W, was_sparse = as_array(W, "W", (None, None)).copy(), False
-    if W.size and W.min() < 0:
+    if W.size and W.min() < -1e-9:
         j, c = (int(i) for i in np.unravel_index(np.argmin(W), W.shape))
         raise WeightsError(f"W[{j}, {c}] = {W[j, c]:g} is negative; expected weights >= 0")
-    return W, was_sparse
+    return np.maximum(W, 0.0), was_sparse  # (round-off-sized negatives become 0)
 
 
 def _like(W: np.ndarray, sparse: bool) -> np.ndarray | sp.csr_matrix:

@@ -505,7 +505,9 @@ def test_post_processing_bad_input():
         kl.normalize(W, locked=[5])
     with pytest.raises(kl.KinlabValueError, match="k: expected at least 1"):
         kl.prune(W, 0)
-    with pytest.raises(kl.ShapeError, match=r"F\[0\] = \[0, 1, 3\] refers to vertex 3, but W's rows has 3"):
+    with pytest.raises(
+        kl.ShapeError, match=r"F\[0\] = \[0, 1, 3\] refers to vertex 3, but W \(a row per vertex\) has 3 vertices"
+    ):
         kl.smooth(W, [[0, 1, 3]])
     with pytest.warns(kl.KinlabWarning, match="1 rows .* cannot be normalised"):
         kl.normalize(np.array([[0.0, 0.0], [0.2, 0.2]]))
