@@ -486,7 +486,8 @@ class _Occlusion:
         lo_f, hi_f = P.min(axis=1), P.max(axis=1)
         self.origin = V.min(axis=0)
         extent = (hi_f - lo_f).max(axis=1)
-        # Cells about twice a typical triangle; coarser when big triangles would fill too many cells.
+        # Cells the size of a typical triangle (_CELL times its extent), coarser while the triangles
+        # would fill more than ~16 cells each on average (long thin ones fill many).
         self.h = _CELL * max(float(np.median(extent)) if len(extent) else 1.0, 1e-12 * np.ptp(V, axis=0).max() + 1e-300)
         while True:
             lo, hi = self._cells(lo_f), self._cells(hi_f)
