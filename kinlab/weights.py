@@ -205,7 +205,6 @@ def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = Non
         keep = np.zeros(W.shape, bool)
         np.put_along_axis(keep, top, True, axis=1)
         W = np.where(keep | held, W, 0.0)
-    W = np.where(W > 0, W, 0.0)
     return _like(_renormalize(W, lock), was_sparse)
 
 
@@ -229,7 +228,7 @@ def smooth(
     returns     like W
     """
     W, was_sparse = _dense_weights(W)
-    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W's rows")
+    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W (a row per vertex)")
     iterations = int(as_array(iterations, "iterations", (), dtype=np.int64))
     if iterations < 0:
         raise KinlabValueError(f"iterations: expected a count >= 0, got {iterations}")
@@ -397,7 +396,7 @@ def _envelope(V: np.ndarray, a: np.ndarray, b: np.ndarray, power: float) -> np.n
 
 
 def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool) -> np.ndarray:
-    nv, k = len(V), len(a)
+    """Bone-heat weights (nv, k) for segments a->b (k, 3); warnings name the caller's indices."""
     flat = _degenerate(V, F)
     if flat.any():
         warnings.warn(
@@ -406,14 +405,41 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
             KinlabWarning,
             stacklevel=3,
         )
-    F = F[~flat]
-    if len(F) == 0:
+    if flat.all():
         warnings.warn(
             "F: no triangle with a non-zero area, so there is no surface for heat to diffuse on; "
             "the weights are envelope weights",
             KinlabWarning,
             stacklevel=3,
         )
+    # Coincident vertices (a mesh split at UV seams, say) are one point of the surface: weld them,
+    # so that heat flows across the seam and both copies get the same weights (no cracks).
+    # "Coincident" is within 1e-9 of the mesh size, so round-off cannot split a pair.
+    pairs = cKDTree(V).query_pairs(1e-9 * np.linalg.norm(np.ptp(V, axis=0)), output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(V), len(V)))
+    weld = connected_components(graph, directed=False)[1]
+    first = np.full(weld.max() + 1, len(V))
+    np.minimum.at(first, weld, np.arange(len(V)))
+    Vw = V[first]  # each welded vertex at the position of its first copy
+    w, blind, comp = _heat_welded(Vw, weld[F[~flat]], a, b, power, visibility)
+    blind = blind[weld]
+    if blind.any():
+        warnings.warn(
+            f"heat weights: from no vertex of {np.unique(comp[weld][blind]).size} connected component(s) "
+            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
+            "so their heat system is singular; they get envelope weights",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    return w[weld]
+
+
+def _heat_welded(
+    V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Heat weights (nv, k) on a mesh of distinct vertices and non-degenerate triangles; also the
+    (nv,) mask of vertices left with envelope weights for a blind component, and component labels."""
+    nv, k = len(V), len(a)
     t, d = _segment_param(V, a, b)
     w = _falloff(d, power)  # envelope weights: the fallback
     mass = _mass(V, F)
@@ -435,14 +461,6 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
     # A component from none of whose vertices a bone is visible would have a singular system
     # (the constants, its Laplacian's null space, get no heat): it keeps the envelope weights.
     blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
-    if blind.any():
-        warnings.warn(
-            f"heat weights: from no vertex of {np.unique(comp[blind]).size} connected component(s) "
-            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
-            "so their heat system is singular; they get envelope weights",
-            KinlabWarning,
-            stacklevel=3,
-        )
     solve = on_mesh & ~blind
     if solve.any():
         idx = np.flatnonzero(solve)
@@ -452,7 +470,7 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
         x = lu.solve(heat[idx])
         x = np.clip(x, 0.0, 1.0)  # no discrete maximum principle with obtuse triangles: small overshoots
         w[idx] = x / x.sum(axis=1, keepdims=True)
-    return w
+    return w, blind, comp
 
 
 class _Occlusion:
@@ -468,7 +486,8 @@ class _Occlusion:
         lo_f, hi_f = P.min(axis=1), P.max(axis=1)
         self.origin = V.min(axis=0)
         extent = (hi_f - lo_f).max(axis=1)
-        # Cells about twice a typical triangle; coarser when big triangles would fill too many cells.
+        # Cells the size of a typical triangle (_CELL times its extent), coarser while the triangles
+        # would fill more than ~16 cells each on average (long thin ones fill many).
         self.h = _CELL * max(float(np.median(extent)) if len(extent) else 1.0, 1e-12 * np.ptp(V, axis=0).max() + 1e-300)
         while True:
             lo, hi = self._cells(lo_f), self._cells(hi_f)
@@ -565,10 +584,10 @@ def _dense_weights(W: object) -> tuple[np.ndarray, bool]:
             raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
     else:
         W, was_sparse = as_array(W, "W", (None, None)).copy(), False
-    if W.size and W.min() < 0:
+    if W.size and W.min() < -1e-9:
         j, c = (int(i) for i in np.unravel_index(np.argmin(W), W.shape))
         raise WeightsError(f"W[{j}, {c}] = {W[j, c]:g} is negative; expected weights >= 0")
-    return W, was_sparse
+    return np.maximum(W, 0.0), was_sparse  # (round-off-sized negatives become 0)
 
 
 def _like(W: np.ndarray, sparse: bool) -> np.ndarray | sp.csr_matrix:

@@ -79,6 +79,41 @@ def test_cotangent_laplacian_is_exact_on_linear_functions_of_a_planar_mesh():
     np.testing.assert_allclose((L @ f)[interior], 0, atol=1e-10)
 
 
+# --- the visibility test --------------------------------------------------------------------------
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.3, 1.0, 4.0]))
+def test_grid_visibility_equals_brute_force_over_all_triangles(seed, cell):
+    """The grid only chooses which triangles to test; the answer must be that of all of them,
+    here found by solving P + s·D = o + u·e1 + v·e2 for every (segment, triangle) pair."""
+    rng = np.random.default_rng(seed)
+    parts = [kl.tube_mesh(rng.uniform(-1, 1, 3), rng.uniform(-1, 1, 3), 0.3, n_around=8, n_along=4) for _ in range(3)]
+    V = np.vstack([p[0] for p in parts])
+    F = np.vstack([p[1] + i * len(parts[0][0]) for i, p in enumerate(parts)])
+    src = rng.integers(0, len(V), 300)
+    Q = rng.uniform(-1.5, 1.5, (300, 3))
+    old = kw._CELL
+    try:
+        kw._CELL = cell
+        clear = kw._Occlusion(V, F).clear(src, Q)
+    finally:
+        kw._CELL = old
+    P, D = V[src], Q - V[src]
+    T = V[F]
+    A = np.stack(
+        np.broadcast_arrays(D[:, None], -(T[None, :, 1] - T[None, :, 0]), -(T[None, :, 2] - T[None, :, 0])), -1
+    )
+    rhs = T[None, :, 0] - P[:, None]
+    ok = np.abs(np.linalg.det(A)) > 1e-12
+    sol = np.linalg.solve(np.where(ok[..., None, None], A, np.eye(3)), rhs[..., None])[..., 0]
+    s, u, v = sol[..., 0], sol[..., 1], sol[..., 2]
+    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-6) & (s < 1 - 1e-6)
+    hit &= ~(F[None] == src[:, None, None]).any(axis=2)  # a triangle at the start vertex never blocks
+    np.testing.assert_array_equal(clear, ~hit.any(axis=1))
+    assert 0.1 < clear.mean() < 0.9  # both answers occur
+
+
 # --- automatic weights ---------------------------------------------------------------------------
 
 
@@ -216,6 +251,22 @@ def test_mesh_with_a_hole_and_a_non_manifold_edge():
     assert W[-1].argmax() == W[e].sum(axis=0).argmax()  # the fin follows the bone of its edge
 
 
+def test_a_mesh_split_at_a_seam_is_welded_back():
+    """Exporters split vertices at UV seams; the copies must not get different weights (cracks)."""
+    V, F, skel = chain_rig()
+    seam = np.flatnonzero(np.arange(len(V) - 2) % N_AROUND == 0)  # one line of ring vertices
+    copy = np.arange(len(V))
+    copy[seam] = len(V) + np.arange(len(seam))  # faces on one side of the seam use copies
+    side = (F % N_AROUND == N_AROUND - 1).any(axis=1) & (F < len(V) - 2).all(axis=1)
+    F2 = np.where(side[:, None], copy[F], F)
+    V2 = np.vstack([V, V[seam]])
+    assert np.bincount(F2.ravel(), minlength=len(V2))[len(V) :].min() > 0  # really split
+    W = kl.automatic_weights(V, F, skel)
+    W2 = kl.automatic_weights(V2, F2, skel)
+    np.testing.assert_array_equal(W2[len(V) :], W2[seam])
+    np.testing.assert_allclose(W2[: len(V)], W, atol=1e-12)
+
+
 def test_isolated_vertices_get_envelope_weights_silently():
     V, F, skel = chain_rig()
     V = np.vstack([V, [[0.05, 0.2, 0.0], [0.95, 0.2, 0.0]]])  # in no triangle
@@ -232,7 +283,7 @@ def test_blind_component_falls_back_to_envelope_with_a_warning(monkeypatch):
     V, F = np.vstack([V, V2]), np.vstack([F, F2 + len(V)])
     second = np.arange(len(V)) >= len(V) - len(V2)
     clear = kw._Occlusion.clear
-    monkeypatch.setattr(kw._Occlusion, "clear", lambda self, src, Q: clear(self, src, Q) & ~second[src])
+    monkeypatch.setattr(kw._Occlusion, "clear", lambda self, src, Q: clear(self, src, Q) & (self.V[src, 1] < 0.5))
     with pytest.warns(
         kl.KinlabWarning,
         match=r"from no vertex of 1 connected component\(s\) \(110 vertices, first: vertex 374\) is the nearest",
@@ -388,6 +439,7 @@ def test_prune_warns_when_locked_weights_exceed_k():
     np.testing.assert_allclose(P, [[0.25, 0.25, 0, 0]] * 2)  # locked weights never change
 
 
+@pytest.mark.filterwarnings("ignore::kinlab.errors.KinlabWarning")  # rows with only locked weights
 @settings(max_examples=25, deadline=None)
 @given(weights_and_locks(max_rows=1000), st.integers(0, 4), st.floats(0.1, 1.0))
 def test_smooth_stays_a_partition_of_unity_and_smooths(data, iterations, step):
@@ -453,7 +505,9 @@ def test_post_processing_bad_input():
         kl.normalize(W, locked=[5])
     with pytest.raises(kl.KinlabValueError, match="k: expected at least 1"):
         kl.prune(W, 0)
-    with pytest.raises(kl.ShapeError, match=r"F\[0\] = \[0, 1, 3\] refers to vertex 3, but W's rows has 3"):
+    with pytest.raises(
+        kl.ShapeError, match=r"F\[0\] = \[0, 1, 3\] refers to vertex 3, but W \(a row per vertex\) has 3 vertices"
+    ):
         kl.smooth(W, [[0, 1, 3]])
     with pytest.warns(kl.KinlabWarning, match="1 rows .* cannot be normalised"):
         kl.normalize(np.array([[0.0, 0.0], [0.2, 0.2]]))
