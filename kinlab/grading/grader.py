@@ -1,0 +1,273 @@
+"""Grading one submission: run each function in the sandbox, judge it, write Gradescope JSON.
+
+``results.json`` follows Gradescope's format: ``score``, ``max_score``, ``execution_time``,
+``output``, ``tests`` (one per function and case: ``name``, ``score``, ``max_score``,
+``status``, ``output``, ``visibility``, ``extra_data.function``), plus ``extra_data`` with the
+per-function scores, the submission's hash and the grader's version.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from .compare import describe_call, judge
+from .runner import resolve
+from .sandbox import ChildResult, Limits, Sandbox
+from .spec import Assignment, Case, FunctionSpec
+from .submission import SubmissionError, read_submission
+
+__all__ = ["GraderError", "grade_submission", "grader_failure", "load_cases", "write_results"]
+
+
+class GraderError(RuntimeError):
+    """The grader could not run (missing reference data, broken sandbox); not the student's fault."""
+
+
+def load_cases(assignment: Assignment, hidden: bool) -> tuple[dict, dict]:
+    """Stored case inputs and reference outputs: ({case key: {name: array}}, same for expected)."""
+    out = []
+    for what in ("cases", "expected"):
+        path = assignment.data_path(hidden, what)
+        if not path.exists():
+            raise GraderError(f"{path} is missing; run `kinlab assignment build {assignment.root}` first")
+        data: dict[str, dict[str, np.ndarray]] = {}
+        with np.load(path, allow_pickle=False) as npz:
+            for k in npz.files:
+                key, name = k.split("::", 1)
+                data.setdefault(key, {})[name] = npz[k]
+        out.append(data)
+    return out[0], out[1]
+
+
+def _reference(name: str) -> Callable:
+    return resolve(f"kinlab.{name}")[2]
+
+
+def _job(spec: FunctionSpec, assignment: Assignment, cases: list[Case]) -> dict[str, Any]:
+    return {
+        "function": spec.name,
+        "args": list(spec.args),
+        "returns": spec.returns,
+        "calls": list(spec.calls),
+        "graded": list(assignment.functions),
+        "forbidden": list(spec.forbidden),
+        "cases": [c.key for c in cases],
+    }
+
+
+def _tighten(paths: list[Path]) -> list[str]:
+    """As root: make the protected folders root-only; returns what was changed."""
+    changed = []
+    for root in paths:
+        for p in [root, *root.rglob("*")]:
+            st = p.lstat()
+            if p.is_symlink():
+                continue
+            want = (st.st_mode & 0o700) | (0o700 if p.is_dir() else 0)
+            if st.st_mode & 0o077 or st.st_uid != 0:
+                os.chown(p, 0, 0)
+                os.chmod(p, want)
+                changed.append(str(p))
+    return changed
+
+
+def grade_submission(
+    submission_path: str | Path,
+    assignment: Assignment,
+    *,
+    hidden: bool = True,
+    only: list[str] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Grade a submission; returns the Gradescope results dict (never raises for student faults).
+
+    hidden  include the hidden cases (False for ``kinlab check``)
+    only    grade only these functions (others are left out of the results)
+    """
+    t_start = time.monotonic()
+    data = [load_cases(assignment, False)]
+    if hidden and assignment.data_path(True, "cases").exists():
+        data.append(load_cases(assignment, True))
+    inputs = {k: v for d in data for k, v in d[0].items()}
+    expected = {k: v for d in data for k, v in d[1].items()}
+    functions = [f for f in assignment.functions.values() if only is None or f.name in only]
+    header: list[str] = [f"{assignment.title}: kinlab {__version__} autograder"]
+    try:
+        submission = read_submission(submission_path, (assignment.template.name, assignment.notebook.name))
+    except SubmissionError as exc:
+        return _results(assignment, functions, {}, header + [f"Could not read the submission: {exc}"], t_start, None)
+    header.append(f"Submission: {submission.path.name} (sha256 {submission.sha256[:12]})")
+    outcomes: dict[str, list[dict]] = {}
+    with Sandbox() as sandbox:
+        note, problems = sandbox.protection_report(assignment.protected_paths)
+        if problems:
+            changed = _tighten(assignment.protected_paths)
+            where = ", ".join(map(str, assignment.protected_paths))
+            note += f" (made {len(changed)} files and folders under {where} root-only first)"
+        header.append(note)
+        import_note = sandbox.import_note()
+        if import_note:
+            header.append(import_note)
+        import_failure: ChildResult | None = None
+        import_errors: list[str] = []
+        for spec in functions:
+            cases = [c for c in spec.cases if c.key in inputs and (hidden or not c.hidden)]
+            if import_failure is None:
+                if log:
+                    log(f"  {spec.name} ...")
+                limits = Limits(
+                    wall=spec.time_limit, import_wall=assignment.import_time_limit, cpu=spec.time_limit,
+                    memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
+                )  # fmt: skip
+                child = sandbox.run(_job(spec, assignment, cases), {c.key: inputs[c.key] for c in cases},
+                                    submission.chunks, limits)  # fmt: skip
+                if child.phase == "import":
+                    import_failure = child
+                elif not import_errors and "imported.json" in child.files:
+                    import_errors = list(child.files["imported.json"].get("errors", []))[:5]
+            else:
+                child = import_failure
+            outcomes[spec.name] = _outcomes(spec, cases, child, inputs, expected)
+    if import_errors:
+        header.append("Your file's top-level code raised errors (the rest of it still ran):")
+        header += [_indent(e) for e in import_errors]
+    return _results(assignment, functions, outcomes, header, t_start, submission)
+
+
+def _indent(text: str, pad: str = "    ") -> str:
+    return "\n".join(pad + line for line in text.splitlines())
+
+
+def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs, expected) -> list[dict]:
+    """One dict per case: passed, output text."""
+    files = child.files
+    if child.phase == "import":
+        why = f"Your file's top-level code {child.stopped}, so {spec.name} could not be graded."
+        return [{"case": c, "passed": False, "output": why} for c in cases]
+    if "missing.json" in files:
+        defined = ", ".join(files["missing.json"].get("defined", [])[:20]) or "nothing"
+        why = f"{spec.name} is not defined in your file (it defines: {defined})."
+        return [{"case": c, "passed": False, "output": why} for c in cases]
+    forbidden = next(
+        (files[f"{i}.json"]["error"] for i in range(len(cases)) if files.get(f"{i}.json", {}).get("forbidden")), None
+    )
+    results = []
+    for i, case in enumerate(cases):
+        lines = [describe_call(spec, case, inputs[case.key])]
+        status = files.get(f"{i}.json")
+        passed = False
+        if forbidden:
+            lines.append(forbidden)
+        elif status is None:
+            lines.append(f"No result: the process {child.stopped or 'ended before this case finished (os._exit?)'}.")
+        elif status["error"]:
+            lines.append(f"It raised an error:\n{_indent(status['error'])}")
+        else:
+            msg = judge(spec, case, inputs[case.key], expected[case.key], files.get(f"{i}.npz", {}), _reference)
+            passed = msg is None
+            lines.append("Passed." if passed else f"Wrong result:\n{_indent(msg)}")
+        if spec.calls and not forbidden:
+            lines.append(_cascade_line(spec, case, i, child, inputs, expected))
+        if i == 0 and child.output.strip():
+            lines.append(f"Output printed while grading {spec.name} (truncated):\n{_indent(child.output.rstrip())}")
+        results.append({"case": case, "passed": passed, "output": "\n".join(lines)})
+    return results
+
+
+def _cascade_line(spec, case, i, child, inputs, expected) -> str:
+    callees = ", ".join(spec.calls)
+    head = f"(Graded with kinlab's {callees}. With your own {callees} instead"
+    status = child.files.get(f"cascade-{i}.json")
+    if status is None:
+        return f"{head}, it did not finish.)"
+    if status["error"]:
+        last = status["error"].strip().splitlines()[-1]
+        return f"{head}, it raises {last})"
+    msg = judge(spec, case, inputs[case.key], expected[case.key], child.files.get(f"cascade-{i}.npz", {}), _reference)
+    return f"{head}, it passes too.)" if msg is None else f"{head}, it fails: {msg.splitlines()[0]})"
+
+
+def _results(assignment, functions, outcomes, header, t_start, submission) -> dict[str, Any]:
+    tests, per_function = [], {}
+    for spec in functions:
+        cases = outcomes.get(spec.name) or [{"case": c, "passed": False, "output": "Not graded."} for c in spec.cases]
+        each = spec.points / max(len(cases), 1)
+        got = 0.0
+        for o in cases:
+            case = o["case"]
+            score = each if o["passed"] else 0.0
+            got += score
+            tests.append(
+                {
+                    "name": f"{spec.name}: {case.name}" + (" (hidden)" if case.hidden else ""),
+                    "score": round(score, 4),
+                    "max_score": round(each, 4),
+                    "status": "passed" if o["passed"] else "failed",
+                    "output": o["output"],
+                    "visibility": assignment.hidden_visibility if case.hidden else "visible",
+                    "extra_data": {"function": spec.name, "case": case.key, "hidden": case.hidden},
+                }
+            )
+        per_function[spec.name] = round(got, 4)
+    score = round(sum(per_function.values()), 4)
+    max_score = float(sum(f.points for f in functions))
+    summary = [f"Score: {score:g} / {max_score:g}"] + [
+        f"  {name:40s} {s:g} / {assignment.functions[name].points:g}" for name, s in per_function.items()
+    ]
+    return {
+        "score": score,
+        "max_score": max_score,
+        "execution_time": round(time.monotonic() - t_start, 3),
+        "output": "\n".join(header + summary),
+        "visibility": "visible",
+        "stdout_visibility": "hidden",
+        "tests": tests,
+        "extra_data": {
+            "kinlab": __version__,
+            "assignment": assignment.name,
+            "status": "graded",
+            "submission": None if submission is None else submission.path.name,
+            "sha256": None if submission is None else submission.sha256,
+            "functions": per_function,
+        },
+    }
+
+
+def grader_failure(exc: BaseException, max_score: float = 0.0) -> dict[str, Any]:
+    """Results saying the grader itself failed (the student should not be penalised silently)."""
+    detail = "".join(traceback.format_exception(exc)).rstrip()
+    return {
+        "score": 0.0,
+        "max_score": max_score,
+        "execution_time": 0.0,
+        "output": f"The autograder itself failed (not your code's fault); please tell your instructor.\n{detail}",
+        "tests": [],
+        "extra_data": {"kinlab": __version__, "status": "grader error"},
+    }
+
+
+def write_results(results: dict[str, Any], path: str | Path) -> None:
+    """Write results.json atomically (a temporary file in the same folder, then a rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".results-", suffix=".json")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(results, fh, indent=2)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,269 @@
+"""What runs inside the student process: load the submission, call one graded function per case.
+
+This module is imported by the sandboxed child (see :mod:`kinlab.grading.sandbox`, which starts
+it) and by ``kinlab assignment build`` (which calls kinlab's reference functions through the same
+:func:`call_case`, so reference outputs and student outputs are made the same way).
+
+Isolation: while a function is graded, the graded functions it calls are replaced in the
+submission's globals by kinlab's reference ones.  Black list: kinlab's reference versions of the
+graded functions (and each function's ``forbidden`` names) are wrapped by guards that raise
+:class:`ForbiddenCall` when student code calls them during a graded call.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import json
+import numbers
+import sys
+import time
+import traceback
+import types
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .cases import decode_keyframes, decode_skeleton
+
+__all__ = ["ForbiddenCall", "call_case", "load_submission", "resolve", "run_job"]
+
+SUBMISSION = "submission"
+_KINDS = {"skeleton": "skeleton", "keyframes": "keyframes", "f": "objective", "grad_f": "gradient",
+          "proj_z": "projection", "max_iters": "int", "t": "float", "max_step": "float"}  # fmt: skip
+
+
+class ForbiddenCall(BaseException):
+    """Student code called a kinlab function it must not call (a BaseException: hard to swallow)."""
+
+
+class _State:
+    active: str | None = None  # the graded function running now
+    trusted = 0  # > 0 while a grader-provided reference function runs
+    tripped: str | None = None
+
+
+def resolve(dotted: str) -> tuple[Any, str, Any]:
+    """``"kinlab.skeleton.Skeleton.at"`` -> (owner object, attribute name, value)."""
+    parts = dotted.split(".")
+    for cut in range(len(parts) - 1, 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attr in parts[cut:-1]:
+            obj = getattr(obj, attr)
+        return obj, parts[-1], getattr(obj, parts[-1])
+    raise ImportError(f"cannot resolve {dotted!r}")
+
+
+def _trusted(fn: Callable) -> Callable:
+    """A reference function handed to student code: calls inside it never trip a guard."""
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        _State.trusted += 1
+        try:
+            out = fn(*args, **kwargs)
+        finally:
+            _State.trusted -= 1
+        if isinstance(out, tuple) and all(callable(o) for o in out):
+            return tuple(_trusted(o) for o in out)
+        return out
+
+    return call
+
+
+def _guard(label: str, fn: Callable) -> Callable:
+    @functools.wraps(fn)
+    def guard(*args, **kwargs):
+        if _State.active is not None and _State.trusted == 0:
+            _State.tripped = (
+                f"{_State.active} called {label}, kinlab's own implementation; the course's rules forbid "
+                "calling kinlab's versions of the graded functions, so it gets 0 points"
+            )
+            raise ForbiddenCall(_State.tripped)
+        return fn(*args, **kwargs)
+
+    guard.__kinlab_guard__ = True
+    return guard
+
+
+def install_guards(names: list[str], allowed: list[str]) -> None:
+    """Wrap each dotted kinlab name wherever kinlab exposes that object; ``allowed`` run trusted."""
+    modules = [m for n, m in list(sys.modules.items()) if n.startswith("kinlab") and not n.startswith("kinlab.grading")]
+    for dotted, wrap in [(d, None) for d in names] + [(d, _trusted) for d in allowed]:
+        owner, attr, original = resolve(dotted)
+        wrapped = wrap(original) if wrap else _guard(dotted, original)
+        setattr(owner, attr, wrapped)
+        if isinstance(owner, types.ModuleType):
+            for m in modules:
+                for k, v in list(vars(m).items()):
+                    if v is original:
+                        setattr(m, k, wrapped)
+
+
+def load_submission(chunks: list[dict[str, Any]]) -> tuple[types.ModuleType, list[str]]:
+    """Run the submission's chunks (notebook cells, or top-level statements of a .py) in order.
+
+    A chunk that fails is reported and skipped, so a crash costs only what it leaves undefined.
+    returns  the module and one message per failed chunk
+    """
+    module = types.ModuleType(SUBMISSION)
+    module.__file__ = f"{SUBMISSION}.py"
+    sys.modules[SUBMISSION] = module
+    errors = []
+    for chunk in chunks:
+        try:
+            code = compile(chunk["source"], chunk["filename"], "exec")
+            exec(code, module.__dict__)
+        except BaseException as exc:  # student code may raise anything, SystemExit included
+            errors.append(f"{chunk['label']} failed: {_student_traceback(exc)}")
+    return module, errors
+
+
+def _student_traceback(exc: BaseException, limit: int = 12) -> str:
+    """The exception with only the student's frames (the grader's own frames are noise)."""
+    if isinstance(exc, SyntaxError):
+        return "".join(traceback.format_exception_only(type(exc), exc)).strip()
+    tb = [f for f in traceback.extract_tb(exc.__traceback__) if not f.filename.startswith(str(Path(__file__).parent))]
+    lines = traceback.format_list(tb[-limit:]) + traceback.format_exception_only(type(exc), exc)
+    return "".join(lines).rstrip()
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, np.ndarray):
+        return f"a numpy array of shape {value.shape} and dtype {value.dtype}"
+    text = repr(value)
+    text = text if len(text) <= 80 else text[:77] + "..."
+    return f"a {type(value).__name__} ({text})"
+
+
+def _as_number(value: Any, what: str) -> np.ndarray:
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, np.generic)):
+        raise TypeError(f"{what} returned {_describe(value)}; expected a number")
+    arr = np.asarray(value)
+    if arr.shape != () or not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+        raise TypeError(f"{what} returned {_describe(value)}; expected a single real number")
+    return arr.astype(np.float64)
+
+
+def _as_array(value: Any, what: str) -> np.ndarray:
+    if not isinstance(value, np.ndarray):
+        raise TypeError(f"{what} returned {_describe(value)}; expected a numpy array (wrap it in np.array(...))")
+    if not (np.issubdtype(value.dtype, np.number) or value.dtype == bool) or np.iscomplexobj(value):
+        raise TypeError(f"{what} returned {_describe(value)}; expected real numbers")
+    return np.array(value)
+
+
+def make_args(job: dict, inputs: dict[str, np.ndarray], reference: Callable[[str], Callable]) -> list[Any]:
+    """The call's arguments, rebuilt from plain arrays (fresh objects for every call)."""
+    args = []
+    objective = None
+    for name in job["args"]:
+        kind = _KINDS.get(name, "array")
+        if kind == "skeleton":
+            args.append(decode_skeleton(inputs))
+        elif kind == "keyframes":
+            args.append(decode_keyframes(inputs))
+        elif kind in ("objective", "gradient", "projection"):
+            if objective is None:
+                make = reference("end_effectors_objective_and_gradient")
+                objective = make(decode_skeleton(inputs), inputs["b"].copy(), inputs["xb0"].copy())
+            args.append(objective[("objective", "gradient", "projection").index(kind)])
+        elif kind == "int":
+            args.append(int(inputs[name]))
+        elif kind == "float":
+            args.append(float(inputs[name]))
+        else:
+            args.append(inputs[name].copy())
+    return args
+
+
+def call_case(fn: Callable, job: dict, inputs: dict[str, np.ndarray], reference: Callable[[str], Callable]) -> dict:
+    """Call ``fn`` on one case and turn what it returns into plain arrays.
+
+    returns  {"outputs": {name: array}, "error": str | None}; ``error`` says what went wrong
+             (an exception, a forbidden call, or a result of the wrong kind)
+    """
+    name, returns = job["function"], job["returns"]
+    args = make_args(job, inputs, reference)
+    outputs: dict[str, np.ndarray] = {}
+    _State.active, _State.tripped = name, None
+    try:
+        result = fn(*args)
+        if returns == "float":
+            outputs["value"] = _as_number(result, name)
+        elif returns == "skeleton":
+            from ..skeleton import Skeleton
+
+            if not isinstance(result, Skeleton):
+                raise TypeError(f"{name} returned {_describe(result)}; expected a kinlab.Skeleton")
+            outputs["xzx"] = np.array(result.xzx)
+            outputs["input_xzx"] = np.array(args[job["args"].index("skeleton")].xzx)
+            outputs["same_object"] = np.array(result is args[job["args"].index("skeleton")])
+        elif returns == "objective":
+            if not (isinstance(result, (tuple, list)) and len(result) == 3 and all(map(callable, result))):
+                raise TypeError(
+                    f"{name} returned {_describe(result)}; expected a tuple (f, grad_f, proj_z) of functions"
+                )
+            f, grad_f, proj_z = result
+            probes = inputs["probes"]
+            outputs["f"] = np.array([_as_number(f(z.copy()), "f") for z in probes])
+            outputs["grad_f"] = np.stack([_as_array(grad_f(z.copy()), "grad_f") for z in probes])
+            outputs["proj_z"] = np.stack([_as_array(proj_z(z.copy()), "proj_z") for z in probes])
+        else:
+            outputs["value"] = _as_array(result, name)
+        error = None
+    except ForbiddenCall:
+        error = _State.tripped
+    except BaseException as exc:  # report whatever the student's code raised
+        error = _student_traceback(exc)
+        if (isinstance(exc, ValueError) and "could not broadcast" in str(exc)) or isinstance(
+            exc, np.exceptions.AxisError
+        ):
+            error += "\n(a numpy shape error: check the shapes of your arrays against the docstring)"
+    finally:
+        _State.active = None
+    if _State.tripped:  # tripped even if the student caught ForbiddenCall
+        error, outputs = _State.tripped, {}
+    return {"outputs": outputs if error is None else {}, "error": error, "forbidden": bool(_State.tripped)}
+
+
+def run_job(job: dict, cases: dict[str, dict[str, np.ndarray]], chunks: list[dict], out: Path) -> None:
+    """The child's work: guards, the submission, each case isolated then cascaded; files into ``out``."""
+
+    def reference(fname: str) -> Callable:
+        return _trusted(references[fname])
+
+    references = {g: resolve(f"kinlab.{g}")[2] for g in job["graded"]}
+    install_guards([f"kinlab.{g}" for g in job["graded"]] + job["forbidden"], job["allowed"])
+    t0 = time.perf_counter()
+    module, errors = load_submission(chunks)
+    _write_json(out / "imported.json", {"errors": errors, "seconds": time.perf_counter() - t0})
+    name = job["function"]
+    fn = module.__dict__.get(name)
+    if not callable(fn):
+        _write_json(out / "missing.json", {"defined": sorted(k for k in vars(module) if not k.startswith("_"))})
+        return
+    own = {c: module.__dict__.get(c) for c in job["calls"]}
+    modes = [("", {c: reference(c) for c in job["calls"]})]
+    if job["calls"] and job.get("cascade", True):
+        modes.append(("cascade-", own))
+    for prefix, callees in modes:
+        for c, f in callees.items():  # a callee the student never wrote stays undefined when cascading
+            module.__dict__.pop(c, None) if f is None else module.__dict__.__setitem__(c, f)
+        for i, key in enumerate(job["cases"]):
+            t0 = time.perf_counter()
+            res = call_case(fn, job, cases[key], reference)
+            np.savez(out / f"{prefix}{i}.npz", **res["outputs"])
+            res = {"error": res["error"], "forbidden": res["forbidden"], "seconds": time.perf_counter() - t0}
+            _write_json(out / f"{prefix}{i}.json", res)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data))
+    tmp.replace(path)

@@ -1,0 +1,379 @@
+"""The trust boundary: student code runs here, in a separate, limited, unprivileged process.
+
+Everything about running untrusted code lives in this module:
+
+* one child process per graded function (started fresh: ``python -B -E -s``, its own session);
+* limits set by the child on itself before any student code runs: address space
+  (``RLIMIT_AS``), CPU seconds, no core dumps, file size, open files, and, when it drops to
+  the sandbox user, a process count (fork bombs); a wall-clock deadline enforced from outside;
+* when the grader runs as root (Gradescope, CI), the child imports numpy and kinlab, reads its
+  inputs, then drops to the user ``nobody`` (no groups) before it reads the submission, so it
+  cannot read the hidden cases, the reference outputs or the solution (root-only) and cannot
+  write the results file; the grader checks those permissions before grading;
+* the child gets only the inputs of the cases of its own function, and hands back plain data
+  (JSON and ``.npz`` read with ``allow_pickle=False``, opened without following links, size
+  capped), which the grader compares in its own process: nothing the child does to numpy, to
+  kinlab or to its own interpreter reaches the grader;
+* its output is captured to a file and truncated; when it ends (or is killed), every process
+  it started is killed too (found by a per-run token in their environment).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pwd
+import resource
+import secrets
+import shutil
+import signal
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import kinlab
+
+from ..errors import KinlabError
+
+__all__ = ["ChildResult", "Limits", "Sandbox", "SandboxError"]
+
+SANDBOX_USER = "nobody"
+PRELOAD = [
+    "numpy", "numpy.linalg", "numpy.random", "scipy.sparse", "kinlab", "kinlab.grading.runner",
+    "math", "cmath", "copy", "functools", "itertools", "collections", "json", "random", "typing",
+    "dataclasses", "warnings", "numbers", "time", "fractions", "decimal", "statistics", "operator",
+]  # fmt: skip
+ALLOWED = ["kinlab.demo.demo_rig", "kinlab.io.read_rig"]  # entry points students may call anywhere
+_FILE_LIMIT = 32 << 20  # bytes per file the child writes (its output included)
+_READ_LIMIT = 64 << 20
+_BOOT_SECONDS = 30.0  # interpreter + numpy + kinlab start-up, before any student code
+_TOKEN = "KINLAB_SANDBOX_TOKEN"
+
+
+class SandboxError(KinlabError, RuntimeError):
+    """The sandbox itself could not run (not the student's fault): the grader fails."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    wall: float = 10.0  # seconds per function (its cases, isolated and cascaded)
+    import_wall: float = 20.0  # seconds for the submission's top-level code
+    cpu: float = 10.0  # CPU seconds (the process and its threads)
+    memory_mb: int = 2048  # address space
+    output_kb: int = 16  # captured output kept
+
+
+@dataclass
+class ChildResult:
+    """What came back from one child: its files (plain data), its output and why it stopped."""
+
+    stopped: str | None  # None when the child finished; else a sentence for the feedback
+    phase: str  # "boot", "import" or "run": where it was when it stopped
+    files: dict[str, Any] = field(default_factory=dict)  # name -> dict (JSON) or {name: array}
+    output: str = ""
+    seconds: float = 0.0
+
+
+class Sandbox:
+    """Runs jobs in child processes; one instance per grading, with a private temporary folder."""
+
+    def __init__(self) -> None:
+        self.user = None
+        if os.geteuid() == 0:
+            try:
+                self.user = pwd.getpwnam(SANDBOX_USER)
+            except KeyError:
+                raise SandboxError(
+                    f"running as root but there is no user {SANDBOX_USER!r} to run student code as; "
+                    f"create it (useradd --system {SANDBOX_USER}) or run the grader as an ordinary user"
+                ) from None
+        self.base = Path(tempfile.mkdtemp(prefix="kinlab-grade-"))
+        os.chmod(self.base, 0o711)  # the child may pass through to its own folder, not list others
+
+    def __enter__(self) -> Sandbox:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        shutil.rmtree(self.base, ignore_errors=True)
+
+    # ------------------------------------------------------------------ what is protected
+    def protection_report(self, protected: list[Path]) -> tuple[str, list[str]]:
+        """A sentence on what the sandbox protects, and problems with protected paths (as root)."""
+        if self.user is None:
+            who = pwd.getpwuid(os.geteuid()).pw_name
+            return (
+                f"Sandbox: not running as root, so student code runs as {who!r} (you): each function runs in "
+                "its own process with time, memory and output limits, and results come back as plain data, "
+                "but student code CAN read the hidden cases, the reference outputs and the solution, and can "
+                "write any file you can. Grade as root (as Gradescope does) for full protection.",
+                [],
+            )
+        problems = []
+        for root in protected:
+            for path in [root, *root.rglob("*")]:
+                mode = path.lstat().st_mode
+                if mode & 0o007 or path.stat().st_uid != 0:
+                    problems.append(f"{path} (mode {stat.filemode(mode)})")
+        return (
+            f"Sandbox: running as root; student code runs as {self.user.pw_name!r} (uid {self.user.pw_uid}, no "
+            "groups) in its own process per function, with time, memory, process and output limits; it cannot "
+            "read the hidden cases, reference outputs or solution (root-only), nor write the results.",
+            problems,
+        )
+
+    def import_note(self) -> str | None:
+        """When the sandbox user cannot read Python's own files, say what that means."""
+        if self.user is None:
+            return None
+        for top in {Path(sys.base_prefix), Path(sys.prefix)}:
+            blocked = _first_closed_dir(top)
+            if blocked is not None:
+                mode = stat.filemode(blocked.stat().st_mode)
+                return (
+                    f"Note: {blocked} is closed to {self.user.pw_name!r} (mode {mode}), "
+                    f"so in the sandbox student code can import only what the grader preloads ({', '.join(PRELOAD)}); "
+                    f"`chmod o+rx {blocked}` lets it import anything installed."
+                )
+        return None
+
+    # ------------------------------------------------------------------ running one job
+    def run(
+        self,
+        job: dict[str, Any],
+        cases: dict[str, dict[str, np.ndarray]],
+        chunks: list[dict[str, Any]],
+        limits: Limits,
+    ) -> ChildResult:
+        """Run ``job`` (see :func:`kinlab.grading.runner.run_job`) on ``cases`` in a fresh child."""
+        work = Path(tempfile.mkdtemp(dir=self.base))
+        os.chmod(work, 0o711)
+        out = work / "out"
+        out.mkdir(mode=0o700)
+        job = dict(job, preload=PRELOAD, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=limits.cpu)
+        job["user"] = None if self.user is None else [self.user.pw_uid, self.user.pw_gid]
+        (work / "job.json").write_text(json.dumps(job))
+        (work / "chunks.json").write_text(json.dumps(chunks))
+        np.savez(work / "inputs.npz", **{f"{k}::{n}": a for k, arrays in cases.items() for n, a in arrays.items()})
+        for p in ("job.json", "chunks.json", "inputs.npz"):
+            os.chmod(work / p, 0o600)  # read by the child before it drops to the sandbox user
+        if self.user is not None:
+            os.chown(out, self.user.pw_uid, self.user.pw_gid)
+        token = secrets.token_hex(16)
+        env = {
+            "PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(out), "TMPDIR": str(out), "LANG": "C.UTF-8",
+            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+            "NUMEXPR_NUM_THREADS": "1", "MPLBACKEND": "Agg", _TOKEN: token,
+        }  # fmt: skip
+        boot = (
+            f"import sys; sys.path.insert(0, {str(Path(kinlab.__file__).resolve().parents[1])!r}); "
+            "from kinlab.grading.sandbox import _child_main; _child_main(sys.argv[1])"
+        )
+        t0 = time.monotonic()
+        with open(work / "log", "w+b") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-B", "-E", "-s", "-c", boot, str(work)],
+                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                cwd=out, env=env, start_new_session=True, close_fds=True,
+            )  # fmt: skip
+            stopped, phase = self._wait(proc, out, limits, t0)
+            _kill_all(proc.pid, token)
+            output = _truncate(_read_capped(work / "log", None, _FILE_LIMIT + 4096), limits.output_kb * 1024)
+        seconds = time.monotonic() - t0
+        files = self._collect(out)
+        shutil.rmtree(work, ignore_errors=True)
+        if phase == "boot":
+            raise SandboxError(
+                f"the student process could not start (before any student code ran): {stopped}\n{output}"
+            )
+        return ChildResult(stopped, phase, files, output, seconds)
+
+    def _wait(self, proc: subprocess.Popen, out: Path, limits: Limits, t0: float) -> tuple[str | None, str]:
+        """Wait through the phases boot -> import -> run, each with its own deadline."""
+        phase, deadline = "boot", t0 + _BOOT_SECONDS
+        while True:
+            try:
+                rc = proc.wait(timeout=0.01)
+            except subprocess.TimeoutExpired:
+                rc = None
+            if phase == "boot" and (out / "ready").exists():
+                phase, deadline = "import", time.monotonic() + limits.import_wall
+            if phase == "import" and (out / "imported.json").exists():
+                phase, deadline = "run", time.monotonic() + limits.wall
+            if rc is not None:
+                if rc == 0 and phase == "run":
+                    return None, phase
+                return _exit_reason(rc, limits), phase
+            if time.monotonic() > deadline:
+                _kill_group(proc.pid)
+                proc.wait()
+                what = {"boot": "starting Python", "import": "the submission's top-level code", "run": "the cases"}
+                limit = {"boot": _BOOT_SECONDS, "import": limits.import_wall, "run": limits.wall}[phase]
+                return f"{what[phase]} took longer than {limit:g} s (wall clock) and was stopped", phase
+
+    def _collect(self, out: Path) -> dict[str, Any]:
+        """The child's result files, as plain data; anything odd (links, huge, not ours) is ignored."""
+        files: dict[str, Any] = {}
+        uid = None if self.user is None else self.user.pw_uid
+        try:
+            names = os.listdir(out)
+        except OSError:
+            return files
+        for name in names:
+            if not name.endswith((".json", ".npz")):
+                continue
+            data = _read_capped(out / name, uid, _READ_LIMIT)
+            if data is None:
+                continue
+            try:
+                if name.endswith(".json"):
+                    files[name] = json.loads(data)
+                else:
+                    with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+                        files[name] = {k: npz[k] for k in npz.files}
+            except Exception:  # a malformed file counts as a missing one
+                continue
+        return files
+
+
+# ---------------------------------------------------------------------- parent-side helpers
+def _first_closed_dir(path: Path) -> Path | None:
+    """The first folder on the way to ``path`` that others cannot enter, or None."""
+    for p in [*reversed(path.parents), path]:
+        try:
+            if not p.stat().st_mode & 0o001:
+                return p
+        except OSError:
+            return p
+    return None
+
+
+def _read_capped(path: Path, uid: int | None, limit: int) -> bytes | None:
+    """A regular file's bytes, not following links, at most ``limit`` (None if refused)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1 or (uid is not None and st.st_uid != uid):
+            return None
+        if st.st_size > limit:
+            return fh.read(limit) if uid is None and path.name == "log" else None
+        return fh.read(limit)
+
+
+def _truncate(data: bytes | None, limit: int) -> str:
+    if not data:
+        return ""
+    text = data.decode("utf-8", errors="replace")
+    if len(text) <= limit:
+        return text
+    head, tail = text[: limit * 3 // 4], text[-limit // 4 :]
+    return f"{head}\n... ({len(text) - len(head) - len(tail)} characters of output cut) ...\n{tail}"
+
+
+def _exit_reason(rc: int, limits: Limits) -> str:
+    if rc < 0:
+        sig = -rc
+        if sig == signal.SIGXCPU:
+            return f"used more than {limits.cpu:g} s of CPU time and was stopped"
+        if sig == signal.SIGSEGV:
+            return "crashed the Python process (segmentation fault)"
+        if sig == signal.SIGKILL:
+            return f"was killed (signal 9), most likely for using more than {limits.memory_mb} MB of memory"
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:
+            name = f"signal {sig}"
+        return f"crashed the Python process ({name})"
+    return (
+        f"ended the Python process itself (exit status {rc}, e.g. sys.exit or os._exit); a graded function must return"
+    )
+
+
+def _kill_group(pid: int) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _kill_all(pid: int, token: str) -> None:
+    """Kill the child's process group and any process that still carries this run's token."""
+    _kill_group(pid)
+    needle = f"{_TOKEN}={token}".encode()
+    for _ in range(5):
+        found = False
+        for entry in os.listdir("/proc") if os.path.isdir("/proc") else []:
+            if not entry.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry}/environ", "rb") as fh:
+                    env = fh.read()
+            except OSError:
+                continue
+            if needle in env.split(b"\0"):
+                found = True
+                try:
+                    os.kill(int(entry), signal.SIGKILL)
+                except OSError:
+                    pass
+        if not found:
+            return
+        time.sleep(0.01)
+
+
+# ---------------------------------------------------------------------- the child
+def _child_main(work: str) -> None:
+    """Entry point of the student process (trusted until it calls :func:`run_job`)."""
+    import importlib
+
+    work_dir = Path(work)
+    job = json.loads((work_dir / "job.json").read_text())
+    chunks = json.loads((work_dir / "chunks.json").read_text())
+    for name in job["preload"]:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+    cases: dict[str, dict[str, np.ndarray]] = {}
+    with np.load(work_dir / "inputs.npz", allow_pickle=False) as npz:
+        for k in npz.files:
+            key, name = k.split("::", 1)
+            cases.setdefault(key, {})[name] = npz[k]
+    used = sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
+    cpu = int(used + job["cpu"]) + 1
+    memory = job["memory_mb"] << 20
+    limits = [
+        (resource.RLIMIT_AS, memory, memory),
+        (resource.RLIMIT_CPU, cpu, cpu + 1),
+        (resource.RLIMIT_CORE, 0, 0),
+        (resource.RLIMIT_FSIZE, _FILE_LIMIT, _FILE_LIMIT),
+        (resource.RLIMIT_NOFILE, 256, 256),
+    ]
+    if job["user"] is not None:
+        limits.append((resource.RLIMIT_NPROC, 64, 64))
+    for which, soft, hard in limits:
+        resource.setrlimit(which, (soft, hard))
+    if job["user"] is not None:
+        uid, gid = job["user"]
+        os.setgroups([])
+        os.setgid(gid)
+        os.setuid(uid)
+        if os.getuid() != uid or os.geteuid() != uid:
+            raise SystemExit("could not drop to the sandbox user")
+    Path("ready").write_text("1")
+    from .runner import run_job
+
+    run_job(job, cases, chunks, Path.cwd())
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)  # no atexit hooks, no finalizers: nothing student code registered runs after this
