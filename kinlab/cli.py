@@ -82,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("rigs", help="list the built-in demo rigs")
     p.set_defaults(func=_cmd_rigs)
+
+    from .grading.commands import add_commands
+
+    add_commands(sub)
     return parser
 
 
@@ -93,6 +97,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
-    except KinlabError as exc:
+    except (KinlabError, FileNotFoundError) as exc:
         print(f"kinlab {args.command}: error: {exc}", file=sys.stderr)
         return 1

@@ -176,7 +176,7 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
             msg = judge(spec, case, inputs[case.key], expected[case.key], files.get(f"{i}.npz", {}), _reference)
             passed = msg is None
             lines.append("Passed." if passed else f"Wrong result:\n{_indent(msg)}")
-        if spec.calls and not forbidden:
+        if spec.calls and status is not None and not status["error"] and not forbidden:
             lines.append(_cascade_line(spec, case, i, child, inputs, expected))
         if i == 0 and child.output.strip():
             lines.append(f"Output printed while grading {spec.name} (truncated):\n{_indent(child.output.rstrip())}")

@@ -1,0 +1,118 @@
+"""The grading sub-commands of ``kinlab``: assignment build, check, grade, grade-batch, autograder-zip."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["add_commands"]
+
+
+def _assignment(path: str | None, near: Path | None = None):
+    from .spec import load_assignment
+
+    if path is None:  # the folder of the submission, then the current folder
+        for folder in ([near.parent if near.is_file() else near] if near else []) + [Path.cwd()]:
+            if (folder / "assignment.toml").exists():
+                return load_assignment(folder)
+        raise FileNotFoundError("no assignment.toml beside the submission or here; pass --assignment DIR")
+    return load_assignment(path)
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .build import build_assignment
+
+    a = _assignment(args.assignment)
+    written = build_assignment(a)
+    for p in written:
+        print(f"wrote {p.relative_to(a.root)}")
+    n_cases = sum(len(f.cases) for f in a.functions.values())
+    print(f"{a.name}: {len(a.functions)} functions, {n_cases} cases; {len(written) or 'no'} files changed")
+    return 0
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from .grader import grade_submission
+
+    a = _assignment(args.assignment, Path(args.submission))
+    res = grade_submission(args.submission, a, hidden=False, only=args.function or None)
+    print(res["output"].split("\nScore:")[0].splitlines()[0])
+    for t in res["tests"]:
+        mark = "ok  " if t["status"] == "passed" else "FAIL"
+        print(f"{mark} {t['name']}")
+        if t["status"] != "passed" or args.verbose:
+            print("\n".join("       " + line for line in t["output"].splitlines()))
+    print(f"\npublic cases: {res['score']:g} / {res['max_score']:g}  (the autograder also runs hidden cases)")
+    return 0 if res["score"] == res["max_score"] else 1
+
+
+def _cmd_grade(args: argparse.Namespace) -> int:
+    from .. import __version__
+    from .grader import grade_submission, grader_failure, write_results
+
+    max_score = 0.0
+    try:
+        a = _assignment(args.assignment)
+        max_score = a.max_score
+        results = grade_submission(args.submission, a)
+        code = 0
+    except Exception as exc:  # the grader failed: still write results.json, then say so
+        results, code = grader_failure(exc, max_score), 1
+        print(f"kinlab {__version__} grade: the grader failed: {exc}", file=sys.stderr)
+    write_results(results, args.results)
+    print(results["output"] if code == 0 else "", file=sys.stdout)
+    return code
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import grade_batch
+
+    a = _assignment(args.assignment)
+    book = grade_batch(args.submissions, a, args.out, jobs=args.jobs)
+    print(f"gradebook: {book}")
+    return 0
+
+
+def _cmd_zip(args: argparse.Namespace) -> int:
+    from .bundle import make_autograder_zip
+
+    path = make_autograder_zip(_assignment(args.assignment), args.output)
+    print(f"wrote {path}: upload it as the Gradescope autograder (setup.sh, run_autograder)")
+    return 0
+
+
+def add_commands(sub: argparse._SubParsersAction) -> None:
+    """Register the grading sub-commands on the ``kinlab`` parser."""
+    p = sub.add_parser("assignment", help="instructors: build an assignment (template, notebook, cases, references)")
+    p2 = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = p2.add_parser("build", help="generate the student template and notebook, the case inputs and reference outputs")
+    b.add_argument("assignment", nargs="?", default=".", help="assignment folder (holding assignment.toml)")
+    b.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser("check", help="students: run the public cases on your file before submitting")
+    p.add_argument("submission", help="your kinematics.py or kinematics.ipynb")
+    p.add_argument("--assignment", help="assignment folder (default: beside the file, or the current folder)")
+    p.add_argument("--function", action="append", help="check only this function (repeatable)")
+    p.add_argument("-v", "--verbose", action="store_true", help="show the feedback of passing cases too")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser(
+        "grade", help="autograde one submission (.py, .ipynb or a folder) into a Gradescope results.json"
+    )
+    p.add_argument("submission", help="a .py, a .ipynb, or a folder holding one")
+    p.add_argument("--assignment", required=True, help="assignment folder (holding assignment.toml)")
+    p.add_argument("--results", default="results.json", help="where to write results.json (default ./results.json)")
+    p.set_defaults(func=_cmd_grade)
+
+    p = sub.add_parser("grade-batch", help="autograde a folder of submissions: results per student and a CSV gradebook")
+    p.add_argument("submissions", help="folder with one .py, .ipynb or folder per student")
+    p.add_argument("--assignment", required=True, help="assignment folder (holding assignment.toml)")
+    p.add_argument("--out", required=True, help="output folder: STUDENT/results.json and gradebook.csv")
+    p.add_argument("--jobs", type=int, default=1, help="submissions graded at the same time (default 1)")
+    p.set_defaults(func=_cmd_batch)
+
+    p = sub.add_parser("autograder-zip", help="write the Gradescope autograder bundle (setup.sh, run_autograder)")
+    p.add_argument("--assignment", required=True, help="assignment folder (holding assignment.toml)")
+    p.add_argument("-o", "--output", default="autograder.zip", help="zip file to write (default autograder.zip)")
+    p.set_defaults(func=_cmd_zip)
