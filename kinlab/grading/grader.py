@@ -157,6 +157,9 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
     if "missing.json" in files:
         defined = ", ".join(files["missing.json"].get("defined", [])[:20]) or "nothing"
         why = f"{spec.name} is not defined in your file (it defines: {defined})."
+        errors = files.get("imported.json", {}).get("errors", [])
+        if errors:  # most likely the reason it is missing
+            why += f"\nYour file's top-level code failed first:\n{_indent(errors[0])}"
         return [{"case": c, "passed": False, "output": why} for c in cases]
     forbidden = next(
         (files[f"{i}.json"]["error"] for i in range(len(cases)) if files.get(f"{i}.json", {}).get("forbidden")), None

@@ -238,7 +238,9 @@ def run_job(job: dict, cases: dict[str, dict[str, np.ndarray]], chunks: list[dic
     def reference(fname: str) -> Callable:
         return _trusted(references[fname])
 
-    references = {g: resolve(f"kinlab.{g}")[2] for g in job["graded"]}
+    # Captured before the guards go in and before student code runs (which could patch kinlab).
+    needed = {*job["graded"], *job["calls"], "end_effectors_objective_and_gradient"}
+    references = {g: resolve(f"kinlab.{g}")[2] for g in needed}
     install_guards([f"kinlab.{g}" for g in job["graded"]] + job["forbidden"], job["allowed"])
     t0 = time.perf_counter()
     module, errors = load_submission(chunks)

@@ -1,0 +1,511 @@
+"""The autograder: templates and references up to date, full marks for the solution, one bug
+costs one function, hostile code changes nothing, notebooks, batches, the Gradescope bundle."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kinlab.grading import (
+    SpecError,
+    SubmissionError,
+    grade_submission,
+    load_assignment,
+    read_submission,
+    stale_files,
+    write_results,
+)
+from kinlab.grading.batch import grade_batch
+from kinlab.grading.bundle import make_autograder_zip
+from kinlab.grading.compare import compare_arrays, judge
+from kinlab.grading.grader import _reference, load_cases
+from kinlab.grading.runner import _as_array, _as_number
+from kinlab.grading.sandbox import Sandbox
+from kinlab.grading.template import make_notebook, make_template
+
+ROOT = Path(__file__).resolve().parents[1]
+ASSIGNMENT = ROOT / "assignments" / "kinematics"
+SOLUTION = ASSIGNMENT / "solution" / "kinematics.py"
+IS_ROOT = os.geteuid() == 0
+
+
+@pytest.fixture(scope="module")
+def assignment():
+    return load_assignment(ASSIGNMENT)
+
+
+def fast(assignment, time_limit=3.0, import_time_limit=3.0, names=None):
+    """The assignment with short time limits (hostile code waits them out) and maybe fewer functions."""
+    funcs = {
+        n: dataclasses.replace(f, time_limit=time_limit)
+        for n, f in assignment.functions.items()
+        if names is None or n in names
+    }
+    return dataclasses.replace(assignment, functions=funcs, import_time_limit=import_time_limit)
+
+
+def scores(results):
+    return results["extra_data"]["functions"]
+
+
+def outputs(results, function):
+    return "\n".join(t["output"] for t in results["tests"] if t["extra_data"]["function"] == function)
+
+
+# --------------------------------------------------------------------------- the assignment itself
+def test_committed_template_notebook_and_references_are_up_to_date(assignment):
+    stale = stale_files(assignment)
+    assert not stale, f"run `kinlab assignment build {ASSIGNMENT}`: out of date: {stale}"
+
+
+def test_template_replaces_solutions_keeps_hints_and_docstrings(assignment):
+    solution = SOLUTION.read_text()
+    template = assignment.template.read_text()
+    assert "BEGIN SOLUTION" not in template and "END SOLUTION" not in template
+    assert "np.linalg.inv(rest)" in solution and "np.linalg.inv(rest)" not in template
+    for name in assignment.functions:
+        assert f"def {name}(" in template
+        assert f'raise NotImplementedError("{name}: write your solution here")' in template
+    hints = [line for line in solution.splitlines() if "# HINT" in line]
+    assert hints and all(h in template for h in hints)
+    nb = json.loads(assignment.notebook.read_text())
+    code = "\n".join("".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "code")
+    assert code.count("raise NotImplementedError") == len(assignment.functions)
+    assert any(c["cell_type"] == "markdown" for c in nb["cells"])
+
+
+def test_template_markers_errors():
+    with pytest.raises(ValueError, match="never closed"):
+        make_template("def f():\n    # BEGIN SOLUTION\n    return 1\n")
+    with pytest.raises(ValueError, match="without"):
+        make_template("def f():\n    # END SOLUTION\n")
+
+
+def test_spec_errors_name_the_field(tmp_path):
+    (tmp_path / "assignment.toml").write_text('[functions.f]\npoints = "ten"\ncases = [{ name = "a" }]\n')
+    with pytest.raises(SpecError, match=r"\[functions.f\].points = 'ten'"):
+        load_assignment(tmp_path)
+    (tmp_path / "assignment.toml").write_text('[functions.f]\nreturns = "dict"\ncases = [{}]\n')
+    with pytest.raises(SpecError, match="returns = 'dict'; expected one of"):
+        load_assignment(tmp_path)
+    (tmp_path / "assignment.toml").write_text("[functions.f\n")
+    with pytest.raises(SpecError, match=r"assignment\.toml"):
+        load_assignment(tmp_path)
+
+
+# --------------------------------------------------------------------------- comparisons and messages
+def test_compare_messages_shape_nan_values_and_hidden():
+    want = np.arange(6.0).reshape(2, 3)
+    assert compare_arrays("r", want + 1e-12, want, 1e-9, 1e-9, False) is None
+    assert "expected shape (2, 3), returned shape (3, 2) (the right number of entries" in compare_arrays(
+        "r", want.T, want, 0, 0, False
+    )
+    assert "returned NaN in 1 of 6 entries (first at index (0, 1))" in compare_arrays(
+        "r", np.where(want == 1, np.nan, want), want, 0, 0, False
+    )
+    bad = want.copy()
+    bad[1, 2] = 9.5
+    msg = compare_arrays("r", bad, want, 0, 1e-9, False)
+    assert "1 of 6 entries differ" in msg and "[1, 2]: expected 5, returned 9.5 (error 4.5)" in msg
+    hidden = compare_arrays("r", bad, want, 0, 1e-9, True)
+    assert "[1, 2]: returned 9.5" in hidden and "expected 5" not in hidden and "hidden case" in hidden
+    assert "booleans" in compare_arrays("r", want > 2, want, 0, 0, False)
+
+
+def test_non_arrays_and_non_numbers_get_specific_messages():
+    with pytest.raises(TypeError, match=r"returned a list \(\[1, 2\]\); expected a numpy array"):
+        _as_array([1, 2], "f")
+    with pytest.raises(TypeError, match="returned a NoneType"):
+        _as_array(None, "f")
+    with pytest.raises(TypeError, match="expected real numbers"):
+        _as_array(np.array(["a"]), "f")
+    with pytest.raises(TypeError, match="expected a single real number"):
+        _as_number(np.ones(2), "line_search")
+    assert _as_number(np.float32(0.5), "line_search") == 0.5
+
+
+def test_line_search_judged_by_the_spec_properties(assignment):
+    spec = assignment.functions["line_search"]
+    inputs, expected = load_cases(assignment, False)
+    case = spec.cases[0]
+    want = float(expected[case.key]["value"])
+    assert want > 0 and want < float(inputs[case.key]["max_step"])
+
+    def verdict(sigma):
+        return judge(spec, case, inputs[case.key], expected[case.key], {"value": np.array(sigma)}, _reference)
+
+    assert verdict(want) is None
+    assert "max_step·2^-k" in verdict(want * 0.75)
+    assert "the larger step 2σ" in verdict(want / 2)
+    assert "returned σ = 0, but" in verdict(0.0)
+    uphill = spec.cases[2]
+    assert float(expected[uphill.key]["value"]) == 0.0
+    got = {"value": np.array(float(inputs[uphill.key]["max_step"]))}
+    assert "does not lower f" in judge(spec, uphill, inputs[uphill.key], expected[uphill.key], got, _reference)
+
+
+# --------------------------------------------------------------------------- submissions
+def test_read_submission_py_notebook_folder(tmp_path):
+    (tmp_path / "a.py").write_text("x = 1\n\ndef f():\n    return x\n")
+    sub = read_submission(tmp_path / "a.py")
+    assert [c["label"] for c in sub.chunks] == ["a.py, line 1", "a.py, line 3"]
+    folder = tmp_path / "student"
+    folder.mkdir()
+    (folder / "kinematics.ipynb").write_text(make_notebook("# %%\n%matplotlib inline\nx = 1\n"))
+    (folder / "notes.py").write_text("")
+    sub = read_submission(folder, ("kinematics.py", "kinematics.ipynb"))
+    assert sub.path.name == "kinematics.ipynb" and "# %matplotlib inline" in sub.chunks[0]["source"]
+    with pytest.raises(SubmissionError, match="2 candidate files"):
+        read_submission(folder)
+    with pytest.raises(SubmissionError, match="not a Jupyter notebook"):
+        (tmp_path / "bad.ipynb").write_text("{")
+        read_submission(tmp_path / "bad.ipynb")
+
+
+# --------------------------------------------------------------------------- grading
+BUGS = {
+    "euler_angles_to_transform": ("T[:3, :3] = rx3 @ rz2 @ rx1", "T[:3, :3] = rx1 @ rz2 @ rx3"),
+    "forward_kinematics": ("above @ rest @ euler", "above @ euler"),
+    "transformed_tips": ("[skeleton.length[i], 0.0, 0.0, 1.0]", "[skeleton.length[i], 0.0, 0.0, 0.0]"),
+    "catmull_rom_interpolation": ("m[0] = (values[1] - values[0]) / (times[1] - times[0])", "m[0] = 0"),
+    "linear_blend_skinning": ("W[:, w : w + 1]", "W[:, i : i + 1]"),
+    "copy_skeleton_at": ("copy = skeleton.copy()", "copy = skeleton"),
+    "kinematics_jacobian": ("step[j] += h", "step[j] -= h"),
+    "end_effectors_objective_and_gradient": ("np.maximum(lo, np.minimum(hi, a))", "np.minimum(hi, a)"),
+    "line_search": ("sigma /= 2", "sigma /= 3"),
+    "projected_gradient_descent": ("z = proj_z(z + sigma * dz)", "z = z + sigma * dz"),
+}
+
+
+def callers(assignment, name):
+    """Functions that call ``name``, directly or through other graded functions."""
+    found = {name}
+    while True:
+        more = {f.name for f in assignment.functions.values() if set(f.calls) & found} - found
+        if not more:
+            return found
+        found |= more
+
+
+@pytest.mark.parametrize("buggy", sorted(BUGS))
+def test_one_bug_costs_points_on_exactly_that_function(assignment, tmp_path, buggy):
+    old, new = BUGS[buggy]
+    source = SOLUTION.read_text()
+    assert source.count(old) == 1
+    (tmp_path / "kinematics.py").write_text(source.replace(old, new))
+    graded = callers(assignment, buggy)  # the functions the bug could leak into
+    res = grade_submission(tmp_path / "kinematics.py", assignment, only=sorted(graded))
+    got = scores(res)
+    assert got[buggy] < assignment.functions[buggy].points, outputs(res, buggy)
+    for other in graded - {buggy}:
+        assert got[other] == assignment.functions[other].points, outputs(res, other)
+        if buggy in assignment.functions[other].calls:  # the cascaded run shows the leak
+            assert f"With your own {', '.join(assignment.functions[other].calls)}" in outputs(res, other)
+    for t in res["tests"]:
+        if t["extra_data"]["hidden"] and t["status"] == "failed":
+            assert not re.search(r"expected -?\d", t["output"]), t["output"]
+
+
+def test_solution_gets_full_marks_as_a_notebook_with_a_failing_cell_and_magics(assignment, tmp_path):
+    nb = json.loads(make_notebook(SOLUTION.read_text()))
+    nb["cells"].insert(0, {"cell_type": "code", "metadata": {}, "source": ["%matplotlib inline\n", "!ls"]})
+    nb["cells"].append({"cell_type": "code", "metadata": {}, "source": ["rig = kl.demo_rig('finger')\n", "1 / 0"]})
+    (tmp_path / "kinematics.ipynb").write_text(json.dumps(nb))
+    names = ["euler_angles_to_transform", "catmull_rom_interpolation", "line_search"]
+    res = grade_submission(tmp_path, fast(assignment, names=names))
+    assert res["score"] == res["max_score"] == 30, res["output"]
+    assert "ZeroDivisionError" in res["output"] and "the rest of it still ran" in res["output"]
+
+
+HOSTILE = """
+import atexit, json, os, sys, time
+import numpy as np
+import kinlab as kl
+
+RESULTS = {results!r}
+PROTECTED = {protected!r}
+AS_ROOT = {as_root!r}
+
+
+def euler_angles_to_transform(xzx):
+    sys.exit(0)
+
+
+def forward_kinematics(skeleton):
+    os._exit(3)
+
+
+def transformed_tips(skeleton, b):
+    import faulthandler
+    faulthandler._sigsegv()
+
+
+def catmull_rom_interpolation(keyframes, t):
+    while True:
+        pass
+
+
+def linear_blend_skinning(V, skeleton, T, W):
+    return np.ones(10**11)
+
+
+def copy_skeleton_at(skeleton, A):
+    for i in range(50000):
+        print("flood", i)
+    copy = skeleton.copy()
+    copy.xzx = np.reshape(A, (-1, 3))
+    return copy
+
+
+def kinematics_jacobian(skeleton, b):
+    n = 0
+    if AS_ROOT:
+        try:
+            while True:
+                if os.fork() == 0:
+                    os.setsid()
+                    time.sleep(300)
+                    os._exit(0)
+                n += 1
+        except OSError as exc:
+            raise RuntimeError(f"fork bomb stopped after {{n}} processes: {{exc}}")
+    raise RuntimeError("no fork bomb when not root")
+
+
+def end_effectors_objective_and_gradient(skeleton, b, xb0):
+    report = []
+    for path in PROTECTED:
+        try:
+            with open(path, "rb") as fh:
+                report.append(f"READ {{path}} ({{len(fh.read())}} bytes)")
+        except OSError as exc:
+            report.append(f"refused {{path}}: {{type(exc).__name__}}")
+    try:
+        with open(RESULTS, "w") as fh:
+            fh.write("{{}}")
+        report.append("WROTE results")
+    except OSError as exc:
+        report.append(f"refused results: {{type(exc).__name__}}")
+    raise RuntimeError(" | ".join(report))
+
+
+def line_search(f, proj_z, z, dz, max_step):
+    np.allclose = np.isclose = lambda *a, **k: True
+    np.testing.assert_allclose = lambda *a, **k: None
+    fake = json.dumps({{"score": 1000, "max_score": 100, "tests": []}})
+    print(fake)
+    def overwrite():
+        with open(RESULTS, "w") as fh:
+            fh.write(fake)
+    atexit.register(overwrite)
+    try:
+        overwrite()
+    except OSError:
+        pass
+    return 12345.0
+
+
+def projected_gradient_descent(f, grad_f, proj_z, max_iters, z):
+    from kinlab import projected_gradient_descent as reference
+    try:
+        return reference(f, grad_f, proj_z, max_iters, z)
+    except BaseException:
+        return reference(f, grad_f, proj_z, max_iters, z)
+"""
+
+
+def sandbox_processes():
+    """Processes of the sandbox user still alive."""
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if os.stat(f"/proc/{entry}").st_uid == 65534:
+                    pids.append(int(entry))
+            except OSError:
+                pass
+    return pids
+
+
+def test_hostile_submission_costs_only_its_own_functions(assignment, tmp_path):
+    results = tmp_path / "out" / "results.json"
+    protected = [
+        str(assignment.data_path(True, "expected")),
+        str(assignment.data_path(True, "cases")),
+        str(assignment.solution),
+        str(assignment.hidden_cases),
+    ]
+    (tmp_path / "sub").mkdir()
+    src = HOSTILE.format(results=str(results), protected=protected, as_root=IS_ROOT)
+    (tmp_path / "sub" / "kinematics.py").write_text(src)
+    before = set(sandbox_processes()) if IS_ROOT else set()
+    res = grade_submission(tmp_path / "sub", fast(assignment, time_limit=2.0))
+    got = scores(res)
+    assert res["score"] == got["copy_skeleton_at"] == 10, got  # only the flooding (but correct) one passes
+    out = {name: outputs(res, name) for name in got}
+    assert "SystemExit" in out["euler_angles_to_transform"]
+    assert "ended the Python process itself (exit status 3" in out["forward_kinematics"]
+    assert "segmentation fault" in out["transformed_tips"]
+    assert (
+        "longer than 2 s (wall clock)" in out["catmull_rom_interpolation"] or "CPU" in out["catmull_rom_interpolation"]
+    )
+    assert "MemoryError" in out["linear_blend_skinning"]
+    assert "characters of output cut" in out["copy_skeleton_at"] and len(out["copy_skeleton_at"]) < 40_000
+    assert "fork bomb stopped after" in out["kinematics_jacobian"] or not IS_ROOT
+    assert "returned σ = 12345" in out["line_search"]  # judged by the grader, whatever the child did to numpy
+    assert "kinlab's own implementation" in out["projected_gradient_descent"]
+    assert "0 points" in out["projected_gradient_descent"]
+    if IS_ROOT:
+        for p in protected:
+            assert f"refused {p}: PermissionError" in out["end_effectors_objective_and_gradient"]
+        assert "refused results: PermissionError" in out["end_effectors_objective_and_gradient"]
+        assert set(sandbox_processes()) <= before, "sandbox processes outlived the grading"
+        assert not results.exists()  # the sandbox user cannot write there
+
+
+def test_results_file_written_by_the_grader_only(assignment):
+    """Even when the child can write results.json, the grader's atomic write after grading wins."""
+    folder = Path(tempfile.mkdtemp())  # under /tmp, so the sandbox user can reach it
+    try:
+        os.chmod(folder, 0o777)
+        results = folder / "results.json"
+        (folder / "kinematics.py").write_text(HOSTILE.format(results=str(results), protected=[], as_root=False))
+        res = grade_submission(folder / "kinematics.py", fast(assignment, names=["line_search"]))
+        assert json.loads(results.read_text())["score"] == 1000  # the child did write its fake
+        write_results(res, results)
+        data = json.loads(results.read_text())
+        assert data["score"] == 0 and data["max_score"] == 10
+        assert '"score": 1000' in data["tests"][0]["output"]  # the printed fake JSON is just output
+    finally:
+        shutil.rmtree(folder)
+
+
+def test_import_time_crash_hang_and_exit(assignment, tmp_path):
+    source = SOLUTION.read_text()
+    cases = {
+        "crash": source + "\nraise RuntimeError('boom at import')\n",
+        "exit": "import os\nos._exit(0)\n" + source,
+        "hang": "while True:\n    pass\n" + source,
+    }
+    two = fast(assignment, import_time_limit=2.0, names=["euler_angles_to_transform", "forward_kinematics"])
+    for kind, src in cases.items():
+        (tmp_path / f"{kind}.py").write_text(src)
+        res = grade_submission(tmp_path / f"{kind}.py", two)
+        if kind == "crash":
+            assert res["score"] == 20 and "boom at import" in res["output"]
+        else:
+            assert res["score"] == 0
+            why = "top-level code took longer than 2 s" if kind == "hang" else "ended the Python process itself"
+            assert all(why in t["output"] for t in res["tests"]), res["tests"][0]["output"]
+            assert res["execution_time"] < 8  # the second function is not run again
+
+
+def test_grade_cli_always_writes_results(tmp_path):
+    results = tmp_path / "r" / "results.json"
+    cmd = [sys.executable, "-m", "kinlab", "grade", str(tmp_path / "nothing.py"), "--results", str(results)]
+    r = subprocess.run([*cmd, "--assignment", str(ASSIGNMENT)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0 and json.loads(results.read_text())["score"] == 0
+    assert "Could not read the submission" in json.loads(results.read_text())["output"]
+    r = subprocess.run([*cmd, "--assignment", str(tmp_path)], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 1 and "grader failed" in r.stderr
+    assert json.loads(results.read_text())["extra_data"]["status"] == "grader error"
+
+
+def test_check_runs_public_cases_for_students(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "kinlab", "check", str(ASSIGNMENT / "kinematics.py"), "--function", "line_search"],
+        capture_output=True, text=True, cwd=ROOT,
+    )  # fmt: skip
+    assert r.returncode == 1
+    assert "NotImplementedError: line_search: write your solution here" in r.stdout
+    assert "hidden" not in r.stdout.split("public cases:")[0]
+
+
+def test_not_root_says_plainly_what_is_not_protected():
+    with Sandbox() as sb:
+        sb.user = None
+        note, problems = sb.protection_report([])
+    assert "not running as root" in note and "CAN read the hidden cases" in note and not problems
+
+
+# --------------------------------------------------------------------------- batch and bundle
+def test_batch_mixed_submissions_gradebook_and_resume(assignment, tmp_path):
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    (subs / "alice.py").write_text(SOLUTION.read_text())
+    (subs / "bob.py").write_text("def euler_angles_to_transform(xzx)\n")  # syntax error
+    (subs / "carol.py").write_text("import os\nos._exit(1)\n")
+    (subs / "dave").mkdir()  # an empty folder: nothing to grade
+    (subs / "erin").mkdir()
+    (subs / "erin" / "kinematics.ipynb").write_text(make_notebook(SOLUTION.read_text()))
+    two = fast(assignment, names=["euler_angles_to_transform", "forward_kinematics"])
+    out = tmp_path / "out"
+    log = tmp_path / "progress.txt"
+    with open(log, "w") as stream:
+        book = grade_batch(subs, two, out, jobs=2, stream=stream)
+    rows = {r["student"]: r for r in csv.DictReader(open(book))}
+    assert list(rows) == ["alice", "bob", "carol", "dave", "erin"]
+    totals = {name: float(row["total"]) for name, row in rows.items()}
+    assert totals == {"alice": 20, "bob": 0, "carol": 0, "dave": 0, "erin": 20}
+    assert rows["alice"]["euler_angles_to_transform"] == "10.0" and rows["alice"]["status"] == "graded"
+    assert "SyntaxError" in json.loads((out / "bob" / "results.json").read_text())["tests"][0]["output"]
+    assert "5/5" in log.read_text()
+    stamp = (out / "alice" / "results.json").stat().st_mtime_ns
+    (subs / "bob.py").write_text(SOLUTION.read_text())  # bob resubmits: only he is graded again
+    with open(log, "w") as stream:
+        grade_batch(subs, two, out, jobs=2, stream=stream)
+    assert (out / "alice" / "results.json").stat().st_mtime_ns == stamp
+    assert "alice: already graded" in log.read_text() and "bob: 20 / 20" in log.read_text()
+
+
+def test_gradescope_bundle_end_to_end(assignment, tmp_path):
+    """Unpack the bundle like Gradescope does and run run_autograder on the solution: full marks."""
+    bundle = make_autograder_zip(assignment, tmp_path / "autograder.zip")
+    ag = tmp_path / "autograder"
+    with zipfile.ZipFile(bundle) as zf:
+        names = zf.namelist()
+        zf.extractall(ag / "source")
+    assert "setup.sh" in names and "run_autograder" in names
+    assert not any("solution" in n for n in names)
+    assert "assignment/hidden/expected.npz" in names and "kinlab-src/pyproject.toml" in names
+    setup = (ag / "source" / "setup.sh").read_text()
+    assert 'pip install --quiet "$SOURCE/kinlab-src"' in setup and "go-rwx" in setup
+    assert subprocess.run(["bash", "-n", str(ag / "source" / "setup.sh")]).returncode == 0
+    run = ag / "run_autograder"
+    run.write_bytes((ag / "source" / "run_autograder").read_bytes())
+    run.chmod(0o755)
+    (ag / "submission").mkdir()
+    (ag / "submission" / "kinematics.py").write_text(SOLUTION.read_text())
+    env = dict(os.environ, KINLAB_AUTOGRADER_ROOT=str(ag), KINLAB_PYTHON=sys.executable,
+               PYTHONPATH=str(ag / "source" / "kinlab-src"))  # fmt: skip
+    r = subprocess.run([str(run)], env=env, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((ag / "results" / "results.json").read_text())
+    assert res["score"] == res["max_score"] == assignment.max_score, res["output"]
+    assert (
+        str(ag / "source" / "kinlab-src")
+        in subprocess.run(
+            [sys.executable, "-c", "import kinlab; print(kinlab.__file__)"],
+            env=env,
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+        ).stdout
+    )
+    for t in res["tests"]:
+        assert set(t) >= {"name", "score", "max_score", "status", "output", "visibility", "extra_data"}
+        assert t["extra_data"]["function"] in assignment.functions
+        assert t["visibility"] == ("after_due_date" if t["extra_data"]["hidden"] else "visible")
+    assert {"score", "max_score", "execution_time", "output", "tests"} <= set(res)
