@@ -326,13 +326,44 @@ def projected_gradient_descent(f, grad_f, proj_z, max_iters, z):
 """
 
 
+def test_black_list_forbids_kinlab_versions_but_allows_the_student_api(assignment, tmp_path):
+    source = SOLUTION.read_text()
+    variants = {  # forward_kinematics through kinlab's euler (another graded function), tips via kl.tips
+        "other": source.replace(
+            "@ euler_angles_to_transform(skeleton.xzx[i])", "@ kl.euler_angles_to_transform(skeleton.xzx[i])"
+        ),
+        "forbidden": source.replace(
+            "    T = forward_kinematics(skeleton)\n", "    return kl.tips(skeleton, b).ravel()\n"
+        ),
+        "allowed": source.replace(
+            "    T = forward_kinematics(skeleton)\n",
+            "    kl.demo_rig('finger')\n    T = forward_kinematics(skeleton)\n",
+        ),
+    }
+    names = ["forward_kinematics", "transformed_tips"]
+    for kind, src in variants.items():
+        assert src != source
+        (tmp_path / f"{kind}.py").write_text(src)
+        res = grade_submission(tmp_path / f"{kind}.py", assignment, only=names)
+        got = scores(res)
+        if kind == "other":
+            assert got == {"forward_kinematics": 0, "transformed_tips": 10}
+            assert "forward_kinematics called kinlab.euler_angles_to_transform" in outputs(res, "forward_kinematics")
+        elif kind == "forbidden":
+            assert got == {"forward_kinematics": 10, "transformed_tips": 0}
+            assert "transformed_tips called kinlab.kinematics.tips" in outputs(res, "transformed_tips")
+        else:
+            assert got == {"forward_kinematics": 10, "transformed_tips": 10}
+
+
 def sandbox_processes():
-    """Processes of the sandbox user still alive."""
+    """Processes of the sandbox user still alive (zombies, dead already, do not count)."""
     pids = []
     for entry in os.listdir("/proc"):
         if entry.isdigit():
             try:
-                if os.stat(f"/proc/{entry}").st_uid == 65534:
+                alive = "State:\tZ" not in Path(f"/proc/{entry}/status").read_text()
+                if os.stat(f"/proc/{entry}").st_uid == 65534 and alive:
                     pids.append(int(entry))
             except OSError:
                 pass
@@ -435,7 +466,7 @@ def test_check_runs_public_cases_for_students(tmp_path):
 
 def test_not_root_says_plainly_what_is_not_protected():
     with Sandbox() as sb:
-        sb.user = None
+        sb.uid = None
         note, problems = sb.protection_report([])
     assert "not running as root" in note and "CAN read the hidden cases" in note and not problems
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import queue
 import sys
 import threading
 import time
@@ -69,16 +70,22 @@ def grade_batch(
     subs = find_submissions(folder)
     out.mkdir(parents=True, exist_ok=True)
     progress = _Progress(len(subs), stream or sys.stderr)
+    slots: queue.Queue[int] = queue.Queue()
+    for k in range(max(jobs, 1)):
+        slots.put(k)
 
     def one(student: str, path: Path) -> None:
         target = out / student / "results.json"
         if _finished(target, path, assignment):
             progress.step(student, "already graded")
             return
+        slot = slots.get()
         try:
-            results = grade_submission(path, assignment)
+            results = grade_submission(path, assignment, slot=slot)
         except Exception as exc:  # one broken submission (or grader bug) never stops the batch
             results = grader_failure(exc, assignment.max_score)
+        finally:
+            slots.put(slot)
         write_results(results, target)
         progress.step(student, f"{results['score']:g} / {results['max_score']:g}")
 

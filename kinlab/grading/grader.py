@@ -87,12 +87,14 @@ def grade_submission(
     *,
     hidden: bool = True,
     only: list[str] | None = None,
+    slot: int | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Grade a submission; returns the Gradescope results dict (never raises for student faults).
 
     hidden  include the hidden cases (False for ``kinlab check``)
     only    grade only these functions (others are left out of the results)
+    slot    for gradings run at the same time: each slot runs student code as its own uid
     """
     t_start = time.monotonic()
     data = [load_cases(assignment, False)]
@@ -108,7 +110,7 @@ def grade_submission(
         return _results(assignment, functions, {}, header + [f"Could not read the submission: {exc}"], t_start, None)
     header.append(f"Submission: {submission.path.name} (sha256 {submission.sha256[:12]})")
     outcomes: dict[str, list[dict]] = {}
-    with Sandbox() as sandbox:
+    with Sandbox(slot) as sandbox:
         note, problems = sandbox.protection_report(assignment.protected_paths)
         if problems:
             changed = _tighten(assignment.protected_paths)

@@ -2,7 +2,10 @@
 
 Everything about running untrusted code lives in this module:
 
-* one child process per graded function (started fresh: ``python -B -E -s``, its own session);
+* one child process per graded function, in its own session.  Children are forked by a small
+  trusted *fork server* (started once per grading with ``python -B -E -s`` and a clean
+  environment) that has imported numpy and kinlab but never runs student code, so a child starts
+  in milliseconds and still begins from a state no submission has touched;
 * limits set by the child on itself before any student code runs: address space
   (``RLIMIT_AS``), CPU seconds, no core dumps, file size, open files, and, when it drops to
   the sandbox user, a process count (fork bombs); a wall-clock deadline enforced from outside;
@@ -26,6 +29,7 @@ import os
 import pwd
 import resource
 import secrets
+import select
 import shutil
 import signal
 import stat
@@ -56,6 +60,7 @@ _FILE_LIMIT = 32 << 20  # bytes per file the child writes (its output included)
 _READ_LIMIT = 64 << 20
 _BOOT_SECONDS = 30.0  # interpreter + numpy + kinlab start-up, before any student code
 _TOKEN = "KINLAB_SANDBOX_TOKEN"
+_SLOT_UID = 61000  # batch slot k runs student code as uid 61000 + k (when no user has that uid)
 
 
 class SandboxError(KinlabError, RuntimeError):
@@ -85,32 +90,49 @@ class ChildResult:
 class Sandbox:
     """Runs jobs in child processes; one instance per grading, with a private temporary folder."""
 
-    def __init__(self) -> None:
-        self.user = None
+    def __init__(self, slot: int | None = None) -> None:
+        """``slot`` (0, 1, ...): concurrent gradings get distinct sandbox uids, so they cannot touch each other."""
+        self.uid = self.gid = None
+        self.who = pwd.getpwuid(os.geteuid()).pw_name
         if os.geteuid() == 0:
             try:
-                self.user = pwd.getpwnam(SANDBOX_USER)
+                user = pwd.getpwnam(SANDBOX_USER)
             except KeyError:
                 raise SandboxError(
                     f"running as root but there is no user {SANDBOX_USER!r} to run student code as; "
                     f"create it (useradd --system {SANDBOX_USER}) or run the grader as an ordinary user"
                 ) from None
+            self.uid, self.gid, self.who = user.pw_uid, user.pw_gid, SANDBOX_USER
+            if slot is not None and not _uid_taken(_SLOT_UID + slot):
+                self.uid, self.who = _SLOT_UID + slot, f"uid {_SLOT_UID + slot}"
         self.base = Path(tempfile.mkdtemp(prefix="kinlab-grade-"))
         os.chmod(self.base, 0o711)  # the child may pass through to its own folder, not list others
+        self._server: subprocess.Popen | None = None
+        self._buf = b""
+        self._token = secrets.token_hex(16)
 
     def __enter__(self) -> Sandbox:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self._server is not None:
+            _kill_all(self._token, keep=self._server.pid)
+            try:  # let the server reap what was killed, then stop it
+                self._server.stdin.write(json.dumps({"quit": True}) + "\n")
+                self._server.stdin.close()
+                self._server.wait(timeout=5)
+            except (OSError, subprocess.TimeoutExpired):
+                _kill_group(self._server.pid)
+                self._server.wait()
+        _kill_all(self._token, keep=None)
         shutil.rmtree(self.base, ignore_errors=True)
 
     # ------------------------------------------------------------------ what is protected
     def protection_report(self, protected: list[Path]) -> tuple[str, list[str]]:
         """A sentence on what the sandbox protects, and problems with protected paths (as root)."""
-        if self.user is None:
-            who = pwd.getpwuid(os.geteuid()).pw_name
+        if self.uid is None:
             return (
-                f"Sandbox: not running as root, so student code runs as {who!r} (you): each function runs in "
+                f"Sandbox: not running as root, so student code runs as {self.who!r} (you): each function runs in "
                 "its own process with time, memory and output limits, and results come back as plain data, "
                 "but student code CAN read the hidden cases, the reference outputs and the solution, and can "
                 "write any file you can. Grade as root (as Gradescope does) for full protection.",
@@ -123,7 +145,7 @@ class Sandbox:
                 if mode & 0o007 or path.stat().st_uid != 0:
                     problems.append(f"{path} (mode {stat.filemode(mode)})")
         return (
-            f"Sandbox: running as root; student code runs as {self.user.pw_name!r} (uid {self.user.pw_uid}, no "
+            f"Sandbox: running as root; student code runs as {self.who!r} (uid {self.uid}, no "
             "groups) in its own process per function, with time, memory, process and output limits; it cannot "
             "read the hidden cases, reference outputs or solution (root-only), nor write the results.",
             problems,
@@ -131,14 +153,14 @@ class Sandbox:
 
     def import_note(self) -> str | None:
         """When the sandbox user cannot read Python's own files, say what that means."""
-        if self.user is None:
+        if self.uid is None:
             return None
         for top in {Path(sys.base_prefix), Path(sys.prefix)}:
             blocked = _first_closed_dir(top)
             if blocked is not None:
                 mode = stat.filemode(blocked.stat().st_mode)
                 return (
-                    f"Note: {blocked} is closed to {self.user.pw_name!r} (mode {mode}), "
+                    f"Note: {blocked} is closed to {self.who!r} (mode {mode}), "
                     f"so in the sandbox student code can import only what the grader preloads ({', '.join(PRELOAD)}); "
                     f"`chmod o+rx {blocked}` lets it import anything installed."
                 )
@@ -157,35 +179,31 @@ class Sandbox:
         os.chmod(work, 0o711)
         out = work / "out"
         out.mkdir(mode=0o700)
-        job = dict(job, preload=PRELOAD, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=limits.cpu)
-        job["user"] = None if self.user is None else [self.user.pw_uid, self.user.pw_gid]
+        job = dict(job, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=limits.cpu)
+        job["user"] = None if self.uid is None else [self.uid, self.gid]
         (work / "job.json").write_text(json.dumps(job))
         (work / "chunks.json").write_text(json.dumps(chunks))
         np.savez(work / "inputs.npz", **{f"{k}::{n}": a for k, arrays in cases.items() for n, a in arrays.items()})
         for p in ("job.json", "chunks.json", "inputs.npz"):
             os.chmod(work / p, 0o600)  # read by the child before it drops to the sandbox user
-        if self.user is not None:
-            os.chown(out, self.user.pw_uid, self.user.pw_gid)
-        token = secrets.token_hex(16)
+        if self.uid is not None:
+            os.chown(out, self.uid, self.gid)
         env = {
             "PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(out), "TMPDIR": str(out), "LANG": "C.UTF-8",
             "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-            "NUMEXPR_NUM_THREADS": "1", "MPLBACKEND": "Agg", _TOKEN: token,
+            "NUMEXPR_NUM_THREADS": "1", "MPLBACKEND": "Agg", _TOKEN: self._token,
         }  # fmt: skip
-        boot = (
-            f"import sys; sys.path.insert(0, {str(Path(kinlab.__file__).resolve().parents[1])!r}); "
-            "from kinlab.grading.sandbox import _child_main; _child_main(sys.argv[1])"
-        )
+        (work / "log").touch(mode=0o600)
         t0 = time.monotonic()
-        with open(work / "log", "w+b") as log:
-            proc = subprocess.Popen(
-                [sys.executable, "-B", "-E", "-s", "-c", boot, str(work)],
-                stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                cwd=out, env=env, start_new_session=True, close_fds=True,
-            )  # fmt: skip
-            stopped, phase = self._wait(proc, out, limits, t0)
-            _kill_all(proc.pid, token)
-            output = _truncate(_read_capped(work / "log", None, _FILE_LIMIT + 4096), limits.output_kb * 1024)
+        server = self._fork_server(env)
+        server.stdin.write(json.dumps({"work": str(work), "out": str(out), "env": env}) + "\n")
+        server.stdin.flush()
+        pid = self._read_message(t0 + _BOOT_SECONDS).get("pid")
+        if pid is None:
+            raise SandboxError(f"the sandbox's fork server did not start a child:\n{_server_log(self.base)}")
+        stopped, phase = self._wait(pid, out, limits, t0)
+        _kill_all(self._token, keep=server.pid)
+        output = _truncate(_read_capped(work / "log", None, _FILE_LIMIT + 4096), limits.output_kb * 1024)
         seconds = time.monotonic() - t0
         files = self._collect(out)
         shutil.rmtree(work, ignore_errors=True)
@@ -195,25 +213,56 @@ class Sandbox:
             )
         return ChildResult(stopped, phase, files, output, seconds)
 
-    def _wait(self, proc: subprocess.Popen, out: Path, limits: Limits, t0: float) -> tuple[str | None, str]:
+    def _read_message(self, until: float) -> dict[str, Any]:
+        """One JSON line from the fork server, ``{}`` if none came by ``until``, ``{"eof": True}`` if it died."""
+        fd = self._server.stdout.fileno()
+        while b"\n" not in self._buf:
+            ready, _, _ = select.select([fd], [], [], max(until - time.monotonic(), 0))
+            if not ready:
+                return {}
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                return {"eof": True}
+            self._buf += chunk
+        line, self._buf = self._buf.split(b"\n", 1)
+        return json.loads(line)
+
+    def _fork_server(self, env: dict[str, str]) -> subprocess.Popen:
+        """The fork server, started on first use (again if a child managed to kill it)."""
+        if self._server is not None and self._server.poll() is None:
+            return self._server
+        boot = (
+            f"import sys; sys.path.insert(0, {str(Path(kinlab.__file__).resolve().parents[1])!r}); "
+            "from kinlab.grading.sandbox import _server_main; _server_main()"
+        )
+        with open(self.base / "server.log", "wb") as log:
+            self._server = subprocess.Popen(
+                [sys.executable, "-B", "-E", "-s", "-c", boot, json.dumps(PRELOAD)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, bufsize=0,
+                cwd=self.base, env=env, start_new_session=True, close_fds=True,
+            )  # fmt: skip
+        self._buf = b""
+        return self._server
+
+    def _wait(self, pid: int, out: Path, limits: Limits, t0: float) -> tuple[str | None, str]:
         """Wait through the phases boot -> import -> run, each with its own deadline."""
         phase, deadline = "boot", t0 + _BOOT_SECONDS
         while True:
-            try:
-                rc = proc.wait(timeout=0.01)
-            except subprocess.TimeoutExpired:
-                rc = None
+            msg = self._read_message(time.monotonic() + 0.01)
+            rc = msg.get("rc")
             if phase == "boot" and (out / "ready").exists():
                 phase, deadline = "import", time.monotonic() + limits.import_wall
             if phase == "import" and (out / "imported.json").exists():
                 phase, deadline = "run", time.monotonic() + limits.wall
+            if msg.get("eof"):
+                return "was stopped: the sandbox's fork server died (did the code kill it?)", phase
             if rc is not None:
                 if rc == 0 and phase == "run":
                     return None, phase
                 return _exit_reason(rc, limits), phase
             if time.monotonic() > deadline:
-                _kill_group(proc.pid)
-                proc.wait()
+                _kill_group(pid)
+                self._read_message(time.monotonic() + 10)  # the server's note of the exit status
                 what = {"boot": "starting Python", "import": "the submission's top-level code", "run": "the cases"}
                 limit = {"boot": _BOOT_SECONDS, "import": limits.import_wall, "run": limits.wall}[phase]
                 return f"{what[phase]} took longer than {limit:g} s (wall clock) and was stopped", phase
@@ -221,7 +270,7 @@ class Sandbox:
     def _collect(self, out: Path) -> dict[str, Any]:
         """The child's result files, as plain data; anything odd (links, huge, not ours) is ignored."""
         files: dict[str, Any] = {}
-        uid = None if self.user is None else self.user.pw_uid
+        uid = self.uid
         try:
             names = os.listdir(out)
         except OSError:
@@ -306,14 +355,13 @@ def _kill_group(pid: int) -> None:
         pass
 
 
-def _kill_all(pid: int, token: str) -> None:
-    """Kill the child's process group and any process that still carries this run's token."""
-    _kill_group(pid)
+def _kill_all(token: str, keep: int | None) -> None:
+    """Kill every process that carries this grading's token (children, their children), but ``keep``."""
     needle = f"{_TOKEN}={token}".encode()
     for _ in range(5):
         found = False
         for entry in os.listdir("/proc") if os.path.isdir("/proc") else []:
-            if not entry.isdigit():
+            if not entry.isdigit() or int(entry) == keep:
                 continue
             try:
                 with open(f"/proc/{entry}/environ", "rb") as fh:
@@ -331,19 +379,92 @@ def _kill_all(pid: int, token: str) -> None:
         time.sleep(0.01)
 
 
+def _uid_taken(uid: int) -> bool:
+    try:
+        pwd.getpwuid(uid)
+    except KeyError:
+        return False
+    return True
+
+
+def _server_log(base: Path) -> str:
+    return _truncate(_read_capped(base / "server.log", None, 1 << 20), 8192)
+
+
 # ---------------------------------------------------------------------- the child
-def _child_main(work: str) -> None:
-    """Entry point of the student process (trusted until it calls :func:`run_job`)."""
+def _server_main() -> None:
+    """The fork server: preload, then for each request fork a child that runs :func:`_child_main`.
+
+    It runs no student code itself: every child starts from this clean, preloaded state.
+    """
     import importlib
 
-    work_dir = Path(work)
-    job = json.loads((work_dir / "job.json").read_text())
-    chunks = json.loads((work_dir / "chunks.json").read_text())
-    for name in job["preload"]:
+    for name in json.loads(sys.argv[1]):
         try:
             importlib.import_module(name)
         except ImportError:
             pass
+    try:  # orphaned descendants of a child become ours, so they can be reaped (no zombies left)
+        import ctypes
+
+        ctypes.CDLL(None).prctl(36, 1, 0, 0, 0)  # PR_SET_CHILD_SUBREAPER
+    except (OSError, AttributeError):
+        pass
+    for line in sys.stdin:
+        req = json.loads(line)
+        _reap_zombies()
+        if req.get("quit"):
+            break
+        sys.stdout.flush()
+        pid = os.fork()
+        if pid == 0:
+            try:
+                os.setsid()
+                log = os.open(Path(req["work"]) / "log", os.O_WRONLY | os.O_APPEND)
+                null = os.open(os.devnull, os.O_RDONLY)
+                os.dup2(null, 0)
+                os.dup2(log, 1)
+                os.dup2(log, 2)
+                os.close(log)
+                os.close(null)
+                # Python-level streams on the new descriptors (the server's pipes are gone).
+                sys.stdin = open(0, closefd=False)
+                sys.stdout = open(1, "w", closefd=False)
+                sys.stderr = open(2, "w", closefd=False)
+                os.chdir(req["out"])
+                os.environ.clear()
+                os.environ.update(req["env"])
+                _child_main(req["work"])
+            except BaseException:
+                import traceback
+
+                traceback.print_exc()
+            finally:
+                os._exit(70)
+        print(json.dumps({"pid": pid}), flush=True)
+        _, status = os.waitpid(pid, 0)
+        print(json.dumps({"rc": os.waitstatus_to_exitcode(status)}), flush=True)
+
+
+def _reap_zombies(patience: float = 1.0) -> None:
+    """Collect the exit status of every finished descendant (killed leftovers of the last job)."""
+    until = time.monotonic() + patience
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            if time.monotonic() > until:
+                return
+            time.sleep(0.005)
+
+
+def _child_main(work: str) -> None:
+    """The student process, forked by the fork server (trusted until it calls :func:`run_job`)."""
+    work_dir = Path(work)
+    job = json.loads((work_dir / "job.json").read_text())
+    chunks = json.loads((work_dir / "chunks.json").read_text())
     cases: dict[str, dict[str, np.ndarray]] = {}
     with np.load(work_dir / "inputs.npz", allow_pickle=False) as npz:
         for k in npz.files:

@@ -1,0 +1,52 @@
+"""Grading speed: one full grading of a correct submission, and a batch of 40 with --jobs 2.
+
+Run from the repository root:  python benchmarks/bench_grading.py
+Targets (issue 6): one grading <= 15 s wall, a batch of 40 submissions with --jobs 2 <= 5 min.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ASSIGNMENT = ROOT / "assignments" / "kinematics"
+SOLUTION = (ASSIGNMENT / "solution" / "kinematics.py").read_text()
+
+
+def kinlab(*args: str) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "kinlab", *args], cwd=ROOT, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "one.py").write_text(SOLUTION)
+        singles = [kinlab("grade", str(tmp / "one.py"), "--assignment", str(ASSIGNMENT), "--results",
+                          str(tmp / "r.json")) for _ in range(3)]  # fmt: skip
+        subs = tmp / "subs"
+        subs.mkdir()
+        for i in range(40):  # 30 correct, 5 with a bug, 5 that do not even import
+            src = SOLUTION
+            if 30 <= i < 35:
+                src = SOLUTION.replace("sigma /= 2", "sigma /= 3")
+            elif i >= 35:
+                src = "def broken(:\n" + SOLUTION
+            (subs / f"student{i:02d}.py").write_text(src)
+        batch = kinlab("grade-batch", str(subs), "--assignment", str(ASSIGNMENT), "--out", str(tmp / "out"),
+                       "--jobs", "2")  # fmt: skip
+        resume = kinlab("grade-batch", str(subs), "--assignment", str(ASSIGNMENT), "--out", str(tmp / "out"),
+                        "--jobs", "2")  # fmt: skip
+    print(f"kinlab grade, correct submission (10 functions, 37 cases): best {min(singles):.1f} s, "
+          f"median {sorted(singles)[1]:.1f} s of 3 (target <= 15 s)")  # fmt: skip
+    print(f"kinlab grade-batch, 40 submissions, --jobs 2: {batch:.0f} s (target <= 300 s)")
+    print(f"kinlab grade-batch again (all finished, resumed): {resume:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
