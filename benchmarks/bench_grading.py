@@ -6,6 +6,8 @@ Targets (issue 6): one grading <= 15 s wall, a batch of 40 submissions with --jo
 
 from __future__ import annotations
 
+import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -17,13 +19,21 @@ ASSIGNMENT = ROOT / "assignments" / "kinematics"
 SOLUTION = (ASSIGNMENT / "solution" / "kinematics.py").read_text()
 
 
-def kinlab(*args: str) -> float:
+def kinlab(*args: str) -> tuple[float, float]:
+    """Wall seconds, and CPU seconds of the whole process tree (independent of other load)."""
+    cpu0 = _children_cpu()
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "kinlab", *args], cwd=ROOT, check=True, capture_output=True)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _children_cpu() - cpu0
+
+
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 def main() -> None:
+    load = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         (tmp / "one.py").write_text(SOLUTION)
@@ -42,10 +52,14 @@ def main() -> None:
                        "--jobs", "2")  # fmt: skip
         resume = kinlab("grade-batch", str(subs), "--assignment", str(ASSIGNMENT), "--out", str(tmp / "out"),
                         "--jobs", "2")  # fmt: skip
-    print(f"kinlab grade, correct submission (10 functions, 37 cases): best {min(singles):.1f} s, "
-          f"median {sorted(singles)[1]:.1f} s of 3 (target <= 15 s)")  # fmt: skip
-    print(f"kinlab grade-batch, 40 submissions, --jobs 2: {batch:.0f} s (target <= 300 s)")
-    print(f"kinlab grade-batch again (all finished, resumed): {resume:.1f} s")
+    wall, cpu = min(singles)
+    print(f"load average before: {load[0]:.1f} on {os.cpu_count()} CPUs (other work on the machine slows wall times)")
+    print(f"kinlab grade, correct submission (10 functions, 37 cases): {wall:.1f} s wall (best of 3), "
+          f"{cpu:.1f} s CPU (target <= 15 s wall)")  # fmt: skip
+    print(
+        f"kinlab grade-batch, 40 submissions, --jobs 2: {batch[0]:.0f} s wall, {batch[1]:.0f} s CPU (target <= 300 s)"
+    )
+    print(f"kinlab grade-batch again (all finished, resumed): {resume[0]:.1f} s wall")
 
 
 if __name__ == "__main__":

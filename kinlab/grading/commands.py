@@ -37,7 +37,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     a = _assignment(args.assignment, Path(args.submission))
     res = grade_submission(args.submission, a, hidden=False, only=args.function or None)
-    print(res["output"].split("\nScore:")[0].splitlines()[0])
+    head = res["output"].split("\nScore:")[0].splitlines()
+    print("\n".join(line for line in head if not line.startswith(("Sandbox:", "Note:"))))  # grader-side notes
     for t in res["tests"]:
         mark = "ok  " if t["status"] == "passed" else "FAIL"
         print(f"{mark} {t['name']}")
