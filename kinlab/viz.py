@@ -1,0 +1,509 @@
+"""3D pictures of rigs with pyvista: bones, joints, end effectors and goals, skinned meshes,
+weights and keyframe paths, rendered offscreen into images.
+
+A :class:`Scene` builds its actors once; :meth:`Scene.update` moves their points in place, so a
+frame costs one skinning pass and one render.  pyvista is imported on first use, so ``import
+kinlab`` stays light.  A Scene is not thread-safe: create, update and render it on one thread
+(the widgets give each Scene a render thread of its own).
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import io
+import os
+import sys
+import weakref
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validate import as_array, as_index_array
+from .errors import KinlabValueError
+from .kinematics import forward_kinematics, tails, tips
+from .rig import Rig
+from .skinning import dual_quaternion_skinning, lbs_matrix, stack_transforms
+
+__all__ = ["BONE_COLORS", "Scene", "bone_colors", "render_animation", "weight_colors"]
+
+# One colour per weight column (bone), reused for bone pyramids and for blended weight colours.
+BONE_COLORS = np.array(
+    [
+        [0.90, 0.33, 0.25],
+        [0.25, 0.55, 0.90],
+        [0.35, 0.75, 0.35],
+        [0.95, 0.70, 0.20],
+        [0.65, 0.40, 0.85],
+        [0.20, 0.80, 0.80],
+        [0.90, 0.45, 0.70],
+        [0.55, 0.55, 0.30],
+        [0.45, 0.30, 0.20],
+        [0.30, 0.35, 0.60],
+    ]
+)
+SKIN = (0.86, 0.80, 0.74)
+BACKGROUND = (0.97, 0.97, 0.98)
+GOAL = (0.85, 0.10, 0.10)
+EFFECTOR = (0.10, 0.10, 0.10)
+COLORINGS = ("skin", "weights", "heat")
+METHODS = ("lbs", "dqs")
+
+
+def bone_colors(n: int) -> np.ndarray:
+    """(n, 3) RGB in [0, 1]: the palette repeated, one colour per bone or weight column."""
+    return BONE_COLORS[np.arange(n) % len(BONE_COLORS)]
+
+
+def weight_colors(W: ArrayLike) -> np.ndarray:
+    """Blended bone colours ``W @ bone_colors(nw)``: (nv, nw) weights -> (nv, 3) RGB in [0, 1]."""
+    W = W.toarray() if hasattr(W, "toarray") else as_array(W, "W", (None, None))
+    return np.clip(W @ bone_colors(W.shape[1]), 0.0, 1.0)
+
+
+def _configure_offscreen() -> None:
+    """Pick a headless OpenGL window before VTK is imported when there is no display.
+
+    Without a display VTK first tries X (printing "bad X server connection") and then falls back
+    to EGL or OSMesa; naming the fallback directly keeps that warning out of notebooks.
+    """
+    if os.environ.get("VTK_DEFAULT_OPENGL_WINDOW") or not sys.platform.startswith("linux"):
+        return
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return
+    if ctypes.util.find_library("EGL"):
+        os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkEGLRenderWindow"
+    elif ctypes.util.find_library("OSMesa"):
+        os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkOSOpenGLRenderWindow"
+
+
+def _pyvista() -> Any:
+    _configure_offscreen()
+    import pyvista
+
+    return pyvista
+
+
+def _bone_shape() -> tuple[np.ndarray, np.ndarray]:
+    """The classic octahedral bone for length 1 along +x: 6 points, 8 triangles.
+
+    The four sides face +y, +z, -y, -z, so their colours show the bone's twist; +y is the side a
+    positive bend (about z) swings the tip towards.
+    """
+    w = 0.09
+    P = np.array([[0, 0, 0], [0.12, w, 0], [0.12, 0, w], [0.12, -w, 0], [0.12, 0, -w], [1, 0, 0]], float)
+    ring = [1, 2, 3, 4]
+    F = [[0, ring[(k + 1) % 4], ring[k]] for k in range(4)] + [[5, ring[k], ring[(k + 1) % 4]] for k in range(4)]
+    return P, np.array(F)
+
+
+def _bone_side_colors(base: np.ndarray) -> np.ndarray:
+    """(n, 8, 3) face colours: the bend side (+y) bright, the other sides darker shades of the base."""
+    shade = np.array([1.0, 0.75, 0.45, 0.65])  # faces between +y/+z, +z/-y, -y/-z, -z/+y
+    shade = np.concatenate([shade, shade])
+    bright = np.array([1.0, 0.95, 0.55])
+    side = base[:, None, :] * shade[None, :, None]
+    side[:, [0, 3, 4, 7]] = 0.5 * side[:, [0, 3, 4, 7]] + 0.5 * bright  # the two faces touching +y
+    return np.clip(side, 0, 1)
+
+
+def _faces_vtk(F: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.full(len(F), F.shape[1]), F]).ravel()
+
+
+def _lines_vtk(pairs: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.full(len(pairs), 2), pairs]).ravel()
+
+
+def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Area-weighted unit vertex normals, (nv, 3), without a Python loop over faces."""
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # (nf, 3), length = 2·area
+    N = np.zeros_like(V)
+    for c in range(3):
+        N[:, c] = np.bincount(F.ravel(), weights=np.repeat(fn[:, c], 3), minlength=len(V))
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
+# Scenes by the notebook cell that made them, so re-running a cell closes the old ones.
+_CELL_OWNED: dict[str, list[weakref.ref]] = {}
+_current_cell: list[str | None] = [None]
+
+
+def _cell_hook(info: Any) -> None:
+    _current_cell[0] = getattr(info, "cell_id", None)
+
+
+def _install_cell_hook() -> None:
+    shell = sys.modules.get("IPython") and sys.modules["IPython"].get_ipython()
+    if shell is None or _cell_hook in shell.events.callbacks["pre_run_cell"]:
+        return
+    shell.events.register("pre_run_cell", _cell_hook)
+    if _current_cell[0] is None:  # the running cell started before the hook existed
+        _current_cell[0] = (getattr(shell, "parent_header", None) or {}).get("metadata", {}).get("cellId")
+
+
+def own_by_cell(obj: Any) -> None:
+    """Close what the current notebook cell made on its previous run, and register ``obj`` instead.
+
+    ``obj`` needs a ``close()`` method.  Outside IPython (scripts, tests) nothing is closed.
+    """
+    _install_cell_hook()
+    cell = _current_cell[0]
+    if cell is None:
+        return
+    owned = _CELL_OWNED.get(cell, [])
+    if getattr(obj, "_kinlab_owner_cell", None) != cell:
+        for ref in owned:
+            old = ref()
+            if old is not None and old is not obj:
+                old.close()
+        owned = []
+    obj._kinlab_owner_cell = cell
+    owned.append(weakref.ref(obj))
+    _CELL_OWNED[cell] = owned
+
+
+class Scene:
+    """An offscreen 3D view of a rig; actors are built once and updated in place.
+
+    rig          the rig to draw (its skeleton is not modified)
+    mesh         draw the skinned mesh (when the rig has one)
+    skeleton     draw the bones as pyramids (coloured per bone, bright on the +y bend side) and joints
+    shading      "smooth" or "flat" mesh shading
+    coloring     "skin", "weights" (blended bone colours) or "heat" (one bone's weights, see ``bone``)
+    method       "lbs" or "dqs" skinning
+    effectors    bone indices whose tips are end effectors (default ``rig.ik_bones``)
+    goals        (k, 3) goal positions, one per effector, joined to them by lines; None for none
+    paths        bone indices whose tip paths over the animation are drawn (keys marked)
+    window_size  (width, height) pixels
+    """
+
+    def __init__(
+        self,
+        rig: Rig,
+        *,
+        mesh: bool = True,
+        skeleton: bool = True,
+        shading: str = "smooth",
+        coloring: str = "skin",
+        bone: int = 0,
+        method: str = "lbs",
+        effectors: Sequence[int] | None = None,
+        goals: ArrayLike | None = None,
+        paths: Sequence[int] = (),
+        window_size: tuple[int, int] = (800, 600),
+        opacity: float | None = None,
+    ) -> None:
+        pv = _pyvista()
+        if shading not in ("smooth", "flat"):
+            raise KinlabValueError(f"shading: expected 'smooth' or 'flat', got {shading!r}")
+        self.rig = rig
+        self.skel = rig.skeleton.copy()
+        self.shading = shading
+        n = self.skel.n_bones
+        self.effectors = as_index_array(rig.ik_bones if effectors is None else effectors, "effectors", n)
+        self.plotter = pv.Plotter(off_screen=True, window_size=tuple(window_size), lighting="three lights")
+        self.plotter.ren_win.SetMultiSamples(0)  # MSAA multiplies software-rendering cost ~4x
+        self.plotter.set_background(BACKGROUND)
+        self.actors: dict[str, Any] = {}
+        self.data: dict[str, Any] = {}
+        self._closed = False
+        T = forward_kinematics(self.skel)
+
+        has_mesh = mesh and rig.vertices is not None and rig.faces is not None
+        if has_mesh:
+            self._M = lbs_matrix(rig.vertices, rig.weights) if rig.weights is not None else None
+            poly = pv.PolyData(rig.vertices.copy(), _faces_vtk(rig.faces))
+            if shading == "smooth":
+                poly.point_data["Normals"] = _vertex_normals(rig.vertices, rig.faces)
+                poly.point_data.active_normals_name = "Normals"
+            poly.point_data["rgb"] = np.tile((np.array(SKIN) * 255).astype(np.uint8), (len(rig.vertices), 1))
+            self.data["mesh"] = poly
+            self.actors["mesh"] = self.plotter.add_mesh(
+                poly,
+                scalars="rgb",
+                rgb=True,
+                smooth_shading=False,  # normals are supplied (and updated) by us
+                opacity=opacity if opacity is not None else (0.45 if skeleton else 1.0),
+                specular=0.2,
+                show_scalar_bar=False,
+            )
+        if skeleton:
+            P, F = _bone_shape()
+            self._bone_P = np.concatenate([P * self.skel.length[:, None, None], np.ones((n, 6, 1))], axis=-1)
+            poly = pv.PolyData(
+                np.zeros((6 * n, 3)), _faces_vtk((F[None] + 6 * np.arange(n)[:, None, None]).reshape(-1, 3))
+            )
+            col = np.where(self.skel.weight_index >= 0, self.skel.weight_index, np.arange(n))
+            poly.cell_data["rgb"] = (_bone_side_colors(bone_colors(col.max() + 1)[col]).reshape(-1, 3) * 255).astype(
+                np.uint8
+            )
+            self.data["bones"] = poly
+            self.actors["bones"] = self.plotter.add_mesh(poly, scalars="rgb", rgb=True, show_scalar_bar=False)
+            joints = pv.PolyData(np.zeros((n, 3)))
+            self.data["joints"] = joints
+            self.actors["joints"] = self.plotter.add_mesh(
+                joints, color="white", point_size=9, render_points_as_spheres=True
+            )
+        k = len(self.effectors)
+        if k:
+            pts = pv.PolyData(
+                np.zeros((2 * k, 3)), lines=_lines_vtk(np.column_stack([np.arange(k), np.arange(k, 2 * k)]))
+            )
+            self.data["goals"] = pts
+            self.actors["goal_lines"] = self.plotter.add_mesh(pts, color=GOAL, line_width=2)
+            goal_pts = pv.PolyData(np.zeros((k, 3)))
+            self.data["goal_points"] = goal_pts
+            self.actors["goal_points"] = self.plotter.add_mesh(
+                goal_pts, color=GOAL, point_size=14, render_points_as_spheres=True
+            )
+            eff_pts = pv.PolyData(np.zeros((k, 3)))
+            self.data["effectors"] = eff_pts
+            self.actors["effectors"] = self.plotter.add_mesh(
+                eff_pts, color=EFFECTOR, point_size=11, render_points_as_spheres=True
+            )
+        self._paths = as_index_array(list(paths), "paths", n)
+        if len(self._paths):
+            self._path_samples = 120
+            m = self._path_samples
+            strips = np.concatenate([np.r_[m, np.arange(m) + m * i] for i in range(len(self._paths))])
+            line = pv.PolyData(np.zeros((m * len(self._paths), 3)), lines=strips)
+            self.data["paths"] = line
+            self.actors["paths"] = self.plotter.add_mesh(line, color=(0.2, 0.2, 0.6), line_width=2)
+            self.data["keys"] = pv.PolyData(np.zeros((1, 3)))
+            self.actors["keys"] = self.plotter.add_mesh(
+                self.data["keys"], color=(0.2, 0.2, 0.6), point_size=8, render_points_as_spheres=True
+            )
+
+        self._goals = None if goals is None else as_array(goals, "goals", (k, 3))
+        self._coloring, self._bone, self._method = "skin", 0, "lbs"
+        self.update(
+            T=T, coloring=coloring, bone=bone, method=method, animation=rig.animation if len(self._paths) else None
+        )
+        self._frame_camera()
+
+    # -- updates -----------------------------------------------------------------------------
+
+    def update(
+        self,
+        xzx: ArrayLike | None = None,
+        *,
+        T: np.ndarray | None = None,
+        goals: ArrayLike | None = None,
+        coloring: str | None = None,
+        bone: int | None = None,
+        method: str | None = None,
+        animation: Any = None,
+        vertices: ArrayLike | None = None,
+    ) -> None:
+        """Pose the scene and change what is shown; every argument is optional.
+
+        xzx        (n, 3) pose angles, degrees (or T: (n, 4, 4) posed transforms)
+        goals      (k, 3) goal positions of the effectors
+        coloring   "skin", "weights" or "heat";  bone: the bone whose heat map is shown
+        method     "lbs" or "dqs"
+        animation  an :class:`~kinlab.Animation` whose tip paths (``paths`` bones) are drawn
+        vertices   (nv, 3) posed mesh positions computed elsewhere (replaces skinning)
+        """
+        self._check_open()
+        if method is not None:
+            if method not in METHODS:
+                raise KinlabValueError(f"method: expected one of {METHODS}, got {method!r}")
+            self._method = method
+        if xzx is not None:
+            self.skel.xzx = as_array(xzx, "xzx", (self.skel.n_bones, 3))
+        if T is None and (xzx is not None or method is not None):
+            T = forward_kinematics(self.skel)
+        if T is not None:
+            self._pose(T, vertices)
+        elif vertices is not None:
+            self._set_mesh_points(as_array(vertices, "vertices", (len(self.rig.vertices), 3)))
+        if goals is not None:
+            self._goals = as_array(goals, "goals", (len(self.effectors), 3))
+        if self._goals is not None and "goals" in self.data:
+            g = self.data["goals"].points
+            g[len(self.effectors) :] = self._goals
+            self.data["goals"].points = g
+            self.data["goal_points"].points = self._goals
+        if coloring is not None or bone is not None:
+            self._color(self._coloring if coloring is None else coloring, self._bone if bone is None else bone)
+        if animation is not None and len(self._paths):
+            self._set_paths(animation)
+
+    def _pose(self, T: np.ndarray, vertices: ArrayLike | None) -> None:
+        skel = self.skel
+        if "mesh" in self.data:
+            if vertices is not None:
+                V = as_array(vertices, "vertices", (len(self.rig.vertices), 3))
+            elif self._method == "lbs" and self._M is not None:
+                V = self._M @ stack_transforms(skel, T)
+            elif self._M is not None:
+                V = dual_quaternion_skinning(self.rig.vertices, skel, T, self.rig.weights, check=False)
+            else:
+                V = self.rig.vertices
+            self._set_mesh_points(V)
+        if "bones" in self.data:
+            P = np.einsum("nij,nkj->nki", T @ skel.rest_T, self._bone_P)[..., :3]
+            self.data["bones"].points = P.reshape(-1, 3)
+            self.data["joints"].points = tails(skel, T=T)
+        if len(self.effectors):
+            x = tips(skel, self.effectors, T=T)
+            g = self.data["goals"].points
+            g[: len(self.effectors)] = x
+            if self._goals is None:
+                g[len(self.effectors) :] = x
+                self.data["goal_points"].points = x
+            self.data["goals"].points = g
+            self.data["effectors"].points = x
+
+    def _set_mesh_points(self, V: np.ndarray) -> None:
+        poly = self.data["mesh"]
+        poly.points = V
+        if self.shading == "smooth":
+            poly.point_data["Normals"][:] = _vertex_normals(V, self.rig.faces)
+            poly.point_data["Normals"].Modified()
+
+    def _color(self, coloring: str, bone: int) -> None:
+        if coloring not in COLORINGS:
+            raise KinlabValueError(f"coloring: expected one of {COLORINGS}, got {coloring!r}")
+        if not 0 <= int(bone) < self.skel.n_bones:
+            raise KinlabValueError(f"bone: expected an index in [0, {self.skel.n_bones}), got {bone}")
+        self._coloring, self._bone = coloring, int(bone)
+        if "mesh" not in self.data:
+            return
+        W = self.rig.weights
+        nv = len(self.rig.vertices)
+        if coloring == "skin" or W is None:
+            rgb = np.tile(SKIN, (nv, 1))
+        elif coloring == "weights":
+            rgb = weight_colors(W)
+        else:
+            col = self.skel.weight_index[self._bone]
+            w = np.zeros(nv) if col < 0 else np.asarray(W[:, col].toarray() if hasattr(W, "toarray") else W[:, col])
+            rgb = _heat(w.ravel())
+        self.data["mesh"].point_data["rgb"][:] = (rgb * 255).astype(np.uint8)
+        self.data["mesh"].point_data["rgb"].Modified()
+
+    def _set_paths(self, animation: Any) -> None:
+        m = self._path_samples
+        t = np.linspace(animation.start, animation.end, m) if animation.duration > 0 else np.zeros(m)
+        T = forward_kinematics(self.skel, animation.sample(t))  # (m, n, 4, 4)
+        P = tips(self.skel, self._paths, T=T)  # (m, k, 3)
+        self.data["paths"].points = np.swapaxes(P, 0, 1).reshape(-1, 3)
+        key_t = sorted({t for b in animation.bones for t, _ in animation.keys(b)})
+        if key_t:
+            Tk = forward_kinematics(self.skel, animation.sample(np.array(key_t)))
+            # a fresh point set: the number of keys can change when keys are edited
+            self.data["keys"].copy_from(_pyvista().PolyData(tips(self.skel, self._paths, T=Tk).reshape(-1, 3)))
+
+    def _frame_camera(self) -> None:
+        pts = [d.points for name, d in self.data.items() if name in ("mesh", "bones", "paths") and d.n_points]
+        P = np.vstack(pts) if pts else np.zeros((1, 3))
+        center = 0.5 * (P.min(0) + P.max(0))
+        radius = max(np.linalg.norm(P - center, axis=1).max(), 1e-3)
+        if self.rig.animation is not None and self.rig.animation.n_keys:
+            # frame the whole animation's reach, not only the first pose
+            T = forward_kinematics(
+                self.skel, self.rig.animation.sample(np.linspace(self.rig.animation.start, self.rig.animation.end, 24))
+            )
+            reach = tips(self.skel, T=T).reshape(-1, 3)
+            radius = max(radius, np.linalg.norm(reach - center, axis=1).max())
+        cam = self.plotter.camera
+        cam.focal_point = center
+        cam.position = center + 3.4 * radius * np.array([0.55, 0.35, 1.0]) / np.linalg.norm([0.55, 0.35, 1.0])
+        cam.up = (0, 1, 0)
+        cam.view_angle = 30.0
+        self.plotter.renderer.ResetCameraClippingRange()
+
+    # -- output ------------------------------------------------------------------------------
+
+    def image(self) -> np.ndarray:
+        """Render and return the picture: (height, width, 3) uint8 RGB."""
+        self._check_open()
+        self.plotter.renderer.ResetCameraClippingRange()
+        return self.plotter.screenshot(return_img=True)
+
+    def encode(self, fmt: str = "jpeg", quality: int = 85) -> bytes:
+        """Render and encode the picture as "jpeg" (fast) or "png" (lossless) bytes."""
+        from PIL import Image
+
+        buf = io.BytesIO()
+        img = Image.fromarray(self.image())
+        if fmt == "png":
+            img.save(buf, format="PNG", compress_level=1)
+        else:
+            img.save(buf, format="JPEG", quality=quality)
+        return buf.getvalue()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Free the render window and its OpenGL context (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self.plotter.close()
+            self.plotter.deep_clean()
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise KinlabValueError("this Scene is closed; make a new one")
+
+    def __enter__(self) -> Scene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _heat(w: np.ndarray) -> np.ndarray:
+    """Heat-map colours for weights in [0, 1]: (nv,) -> (nv, 3), dark blue -> white -> red."""
+    stops = np.array(
+        [[0.10, 0.15, 0.45], [0.30, 0.55, 0.90], [0.95, 0.95, 0.95], [0.98, 0.60, 0.25], [0.75, 0.05, 0.05]]
+    )
+    x = np.clip(w, 0, 1) * (len(stops) - 1)
+    i = np.minimum(x.astype(int), len(stops) - 2)
+    f = (x - i)[:, None]
+    return stops[i] * (1 - f) + stops[i + 1] * f
+
+
+def render_animation(
+    rig: Rig,
+    path: str | os.PathLike,
+    *,
+    fps: float = 24.0,
+    size: tuple[int, int] = (640, 480),
+    progress: Any = None,
+    **scene_options: Any,
+) -> list[str]:
+    """Render ``rig.animation`` to an animated GIF at ``path`` (and an MP4 beside it when
+    imageio-ffmpeg is installed).  ``progress(i, n)`` is called after each frame.
+
+    returns  the paths written
+    """
+    import imageio.v3 as iio
+
+    anim = rig.animation
+    n_frames = max(round(anim.duration * fps) + 1, 2)
+    t = np.linspace(anim.start, anim.end, n_frames)
+    poses = anim.sample(t)
+    frames = []
+    with Scene(rig, window_size=size, paths=scene_options.pop("paths", rig.ik_bones), **scene_options) as scene:
+        for i, pose in enumerate(poses):
+            scene.update(pose)
+            frames.append(scene.image())
+            if progress is not None:
+                progress(i + 1, n_frames)
+    path = os.fspath(path)
+    iio.imwrite(path, frames, duration=1000.0 / fps, loop=0)
+    written = [path]
+    try:
+        import imageio_ffmpeg  # noqa: F401
+    except ImportError:
+        return written
+    mp4 = os.path.splitext(path)[0] + ".mp4"
+    iio.imwrite(mp4, frames, fps=fps, codec="libx264", macro_block_size=8)
+    written.append(mp4)
+    return written
