@@ -44,6 +44,23 @@ from .splines import (
 
 __version__ = "0.1.0"
 
+# The 3D views and notebook widgets need the `jupyter` extra (pyvista, ipywidgets); they load on
+# first use (kl.viz.Scene, kl.widgets.PoseWidget, kl.PoseWidget) so `import kinlab` stays light.
+_LAZY = {
+    "viz": "viz", "widgets": "widgets", "Scene": "viz", "render_animation": "viz",
+    "PoseWidget": "widgets", "TimelineWidget": "widgets", "IKWidget": "widgets", "WeightsWidget": "widgets",
+}  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        return module if name == _LAZY[name] else getattr(module, name)
+    raise AttributeError(f"module 'kinlab' has no attribute {name!r}")
+
+
 __all__ = [
     "__version__",
     # errors

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .demo import demo_rig, demo_rigs
-from .errors import KinlabError
+from .errors import KinlabError, KinlabValueError
 from .io import read_rig
 from .kinematics import forward_kinematics, tips
 from .rig import Rig
@@ -47,8 +48,39 @@ def _ancestors(skel, b: int) -> list[int]:
     return out
 
 
+def _render(rig: Rig, out: str | None, fps: float) -> None:
+    """Render the rig's animation to a GIF (and MP4 with imageio-ffmpeg), with a progress bar."""
+    try:
+        from .viz import render_animation
+    except ImportError as exc:
+        print(f"(not rendering: {exc.name} is missing; pip install 'kinlab[jupyter]' to get pictures)")
+        return
+    path = Path(out if out else f"{rig.name or 'rig'}.gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def progress(i: int, n: int) -> None:
+        if round(30 * i / n) == round(30 * (i - 1) / n) and i < n:
+            return  # redraw only when the bar grows
+        bar = "#" * round(30 * i / n)
+        print(f"\rrendering    [{bar:30s}] {i}/{n} frames", end="" if i < n else "\n", file=sys.stderr, flush=True)
+
+    for written in render_animation(rig, path, fps=fps, progress=progress):
+        print(f"wrote        {written}")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    print(animation_report(demo_rig(args.rig), fps=args.fps))
+    rig = demo_rig(args.rig)
+    print(animation_report(rig, fps=args.fps))
+    if not args.no_render:
+        _render(rig, args.out, args.render_fps)
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    rig = read_rig(args.rig)
+    if rig.animation.n_keys == 0:
+        raise KinlabValueError(f"{args.rig}: the rig has no keyframes to render")
+    _render(rig, args.out, args.render_fps)
     return 0
 
 
@@ -70,15 +102,24 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kinlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("demo", help="report on a built-in rig's animation (bones, keys, tip path length)")
+    p = sub.add_parser("demo", help="report on a built-in rig's animation and render it to an animated GIF (and MP4)")
     p.add_argument("--rig", default="robot-arm", choices=sorted(demo_rigs()), help="built-in rig (default robot-arm)")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
+    p.add_argument("--out", help="animated GIF to write (default ./RIG.gif; an MP4 beside it with imageio-ffmpeg)")
+    p.add_argument("--render-fps", type=float, default=24.0, help="frames per second of the rendered animation")
+    p.add_argument("--no-render", action="store_true", help="only print the report")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("info", help="the same report for a rig file (course JSON with PLY mesh and DMAT weights)")
     p.add_argument("rig", help="path to a rig .json file")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("render", help="render a rig file's animation offscreen to an animated GIF (and MP4)")
+    p.add_argument("rig", help="path to a rig .json file")
+    p.add_argument("--out", help="animated GIF to write (default ./RIG.gif)")
+    p.add_argument("--render-fps", type=float, default=24.0, help="frames per second of the rendered animation")
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("rigs", help="list the built-in demo rigs")
     p.set_defaults(func=_cmd_rigs)

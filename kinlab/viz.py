@@ -206,6 +206,9 @@ class Scene:
         self.plotter = pv.Plotter(off_screen=True, window_size=tuple(window_size), lighting="three lights")
         self.plotter.ren_win.SetMultiSamples(0)  # MSAA multiplies software-rendering cost ~4x
         self.plotter.set_background(BACKGROUND)
+        from vtkmodules.vtkCommonCore import vtkUnsignedCharArray
+
+        self._pixels = vtkUnsignedCharArray()
         self.actors: dict[str, Any] = {}
         self.data: dict[str, Any] = {}
         self._closed = False
@@ -326,6 +329,9 @@ class Scene:
             g[len(self.effectors) :] = self._goals
             self.data["goals"].points = g
             self.data["goal_points"].points = self._goals
+        if "goal_points" in self.actors:
+            self.actors["goal_points"].SetVisibility(self._goals is not None)
+            self.actors["goal_lines"].SetVisibility(self._goals is not None)
         if coloring is not None or bone is not None:
             self._color(self._coloring if coloring is None else coloring, self._bone if bone is None else bone)
         if animation is not None and len(self._paths):
@@ -421,8 +427,14 @@ class Scene:
     def image(self) -> np.ndarray:
         """Render and return the picture: (height, width, 3) uint8 RGB."""
         self._check_open()
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+
+        win = self.plotter.ren_win
         self.plotter.renderer.ResetCameraClippingRange()
-        return self.plotter.screenshot(return_img=True)
+        win.Render()
+        w, h = win.GetSize()
+        win.GetPixelData(0, 0, w - 1, h - 1, 0, self._pixels, 0)  # back buffer, bottom row first
+        return vtk_to_numpy(self._pixels).reshape(h, w, 3)[::-1].copy()
 
     def encode(self, fmt: str = "jpeg", quality: int = 85) -> bytes:
         """Render and encode the picture as "jpeg" (fast) or "png" (lossless) bytes."""

@@ -47,7 +47,7 @@ def test_smooth_finger_weights_blend_at_joints():
 
 
 def test_cli_demo_report(capsys):
-    assert main(["demo"]) == 0
+    assert main(["demo", "--no-render"]) == 0
     out = capsys.readouterr().out
     assert "robot-arm" in out and "bones        6" in out and "tip path     hand:" in out
 
@@ -63,5 +63,5 @@ def test_cli_info_and_errors(tmp_path, capsys):
 
 def test_console_script_help_lists_every_command():
     out = subprocess.run([sys.executable, "-m", "kinlab", "--help"], capture_output=True, text=True, check=True).stdout
-    for command in ("demo", "info", "rigs"):
+    for command in ("demo", "info", "render", "rigs"):
         assert command in out
