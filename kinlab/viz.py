@@ -125,6 +125,12 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
+def _normal_matrix(N: np.ndarray, W: Any) -> np.ndarray:
+    """``Mn[j, 3w + c] = W[j, w] · N[j, c]``: (nv, 3 nw), so ``Mn @ R`` blends normals by rotations."""
+    W = W.toarray() if hasattr(W, "toarray") else np.asarray(W)
+    return (W[:, :, None] * N[:, None, :]).reshape(len(N), -1)
+
+
 # Scenes by the notebook cell that made them, so re-running a cell closes the old ones.
 _CELL_OWNED: dict[str, list[weakref.ref]] = {}
 _current_cell: list[str | None] = [None]
@@ -177,6 +183,11 @@ class Scene:
     goals        (k, 3) goal positions, one per effector, joined to them by lines; None for none
     paths        bone indices whose tip paths over the animation are drawn (keys marked)
     window_size  (width, height) pixels
+    cell_owned   in a notebook, close this Scene when the cell that made it runs again (so
+                 re-running cells does not pile up OpenGL contexts); False for Scenes owned by
+                 another object, such as a widget's render thread
+
+    In a notebook a Scene shows itself as a PNG picture.
     """
 
     def __init__(
@@ -194,6 +205,7 @@ class Scene:
         paths: Sequence[int] = (),
         window_size: tuple[int, int] = (800, 600),
         opacity: float | None = None,
+        cell_owned: bool = True,
     ) -> None:
         pv = _pyvista()
         if shading not in ("smooth", "flat"):
@@ -217,6 +229,10 @@ class Scene:
         has_mesh = mesh and rig.vertices is not None and rig.faces is not None
         if has_mesh:
             self._M = lbs_matrix(rig.vertices, rig.weights) if rig.weights is not None else None
+            # Normals are blended by the same weights (rotation parts only) instead of being
+            # recomputed from the faces every frame: exact for rigid parts, ~10x cheaper.
+            self._rest_normals = _vertex_normals(rig.vertices, rig.faces)
+            self._N = None if self._M is None else _normal_matrix(self._rest_normals, rig.weights)
             poly = pv.PolyData(rig.vertices.copy(), _faces_vtk(rig.faces))
             if shading == "smooth":
                 poly.point_data["Normals"] = _vertex_normals(rig.vertices, rig.faces)
@@ -228,10 +244,13 @@ class Scene:
                 scalars="rgb",
                 rgb=True,
                 smooth_shading=False,  # normals are supplied (and updated) by us
-                opacity=opacity if opacity is not None else (0.45 if skeleton else 1.0),
+                opacity=1.0 if opacity is None else opacity,
                 specular=0.2,
                 show_scalar_bar=False,
             )
+        # Bones, joints, effectors and paths go on an overlay layer drawn over the mesh (an
+        # "x-ray" skeleton): an opaque mesh is several times cheaper to render than a see-through one.
+        first_overlay = len(self.actors)
         if skeleton:
             P, F = _bone_shape()
             self._bone_P = np.concatenate([P * self.skel.length[:, None, None], np.ones((n, 6, 1))], axis=-1)
@@ -279,12 +298,15 @@ class Scene:
                 self.data["keys"], color=(0.2, 0.2, 0.6), point_size=8, render_points_as_spheres=True
             )
 
+        self._overlay(list(self.actors.values())[first_overlay:])
         self._goals = None if goals is None else as_array(goals, "goals", (k, 3))
         self._coloring, self._bone, self._method = "skin", 0, "lbs"
         self.update(
             T=T, coloring=coloring, bone=bone, method=method, animation=rig.animation if len(self._paths) else None
         )
         self._frame_camera()
+        if cell_owned:
+            own_by_cell(self)
 
     # -- updates -----------------------------------------------------------------------------
 
@@ -340,15 +362,18 @@ class Scene:
     def _pose(self, T: np.ndarray, vertices: ArrayLike | None) -> None:
         skel = self.skel
         if "mesh" in self.data:
+            N = None
             if vertices is not None:
                 V = as_array(vertices, "vertices", (len(self.rig.vertices), 3))
             elif self._method == "lbs" and self._M is not None:
-                V = self._M @ stack_transforms(skel, T)
+                S = stack_transforms(skel, T)  # (4 nw, 3)
+                V = self._M @ S
+                N = self._N @ S.reshape(-1, 4, 3)[:, :3].reshape(-1, 3)
             elif self._M is not None:
                 V = dual_quaternion_skinning(self.rig.vertices, skel, T, self.rig.weights, check=False)
             else:
                 V = self.rig.vertices
-            self._set_mesh_points(V)
+            self._set_mesh_points(V, N)
         if "bones" in self.data:
             P = np.einsum("nij,nkj->nki", T @ skel.rest_T, self._bone_P)[..., :3]
             self.data["bones"].points = P.reshape(-1, 3)
@@ -363,11 +388,15 @@ class Scene:
             self.data["goals"].points = g
             self.data["effectors"].points = x
 
-    def _set_mesh_points(self, V: np.ndarray) -> None:
+    def _set_mesh_points(self, V: np.ndarray, N: np.ndarray | None = None) -> None:
         poly = self.data["mesh"]
         poly.points = V
         if self.shading == "smooth":
-            poly.point_data["Normals"][:] = _vertex_normals(V, self.rig.faces)
+            if N is None:
+                N = _vertex_normals(V, self.rig.faces)
+            else:
+                N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+            poly.point_data["Normals"][:] = N
             poly.point_data["Normals"].Modified()
 
     def _color(self, coloring: str, bone: int) -> None:
@@ -403,6 +432,24 @@ class Scene:
             # a fresh point set: the number of keys can change when keys are edited
             self.data["keys"].copy_from(_pyvista().PolyData(tips(self.skel, self._paths, T=Tk).reshape(-1, 3)))
 
+    def _overlay(self, actors: list[Any]) -> None:
+        from vtkmodules.vtkRenderingCore import vtkLight, vtkRenderer
+
+        win, main = self.plotter.ren_win, self.plotter.renderer
+        win.SetNumberOfLayers(2)
+        top = vtkRenderer()
+        light = vtkLight()
+        light.SetLightTypeToHeadlight()
+        top.AddLight(light)
+        top.SetLayer(1)
+        top.SetActiveCamera(main.GetActiveCamera())
+        top.SetInteractive(False)
+        for actor in actors:
+            main.RemoveActor(actor)
+            top.AddActor(actor)
+        win.AddRenderer(top)
+        self._top = top
+
     def _frame_camera(self) -> None:
         pts = [d.points for name, d in self.data.items() if name in ("mesh", "bones", "paths") and d.n_points]
         P = np.vstack(pts) if pts else np.zeros((1, 3))
@@ -431,6 +478,7 @@ class Scene:
 
         win = self.plotter.ren_win
         self.plotter.renderer.ResetCameraClippingRange()
+        self._top.ResetCameraClippingRange()
         win.Render()
         w, h = win.GetSize()
         win.GetPixelData(0, 0, w - 1, h - 1, 0, self._pixels, 0)  # back buffer, bottom row first
@@ -447,6 +495,9 @@ class Scene:
         else:
             img.save(buf, format="JPEG", quality=quality)
         return buf.getvalue()
+
+    def _repr_png_(self) -> bytes:
+        return self.encode("png")
 
     @property
     def closed(self) -> bool:
@@ -502,7 +553,9 @@ def render_animation(
     t = np.linspace(anim.start, anim.end, n_frames)
     poses = anim.sample(t)
     frames = []
-    with Scene(rig, window_size=size, paths=scene_options.pop("paths", rig.ik_bones), **scene_options) as scene:
+    with Scene(
+        rig, window_size=size, cell_owned=False, paths=scene_options.pop("paths", rig.ik_bones), **scene_options
+    ) as scene:
         for i, pose in enumerate(poses):
             scene.update(pose)
             frames.append(scene.image())

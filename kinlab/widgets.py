@@ -143,9 +143,11 @@ class _RigView(W.VBox):
         self.image = W.Image(format="jpeg", width=size[0], height=size[1], layout=W.Layout(border="1px solid #ddd"))
         self.status = W.HTML("")
         self.renderer = RenderThread(
-            lambda: Scene(rig, window_size=size, **scene_options), self._set_image, self._set_error
+            lambda: Scene(rig, window_size=size, cell_owned=False, **scene_options), self._set_image, self._set_error
         )
+        self.image.add_class("kinlab-view")  # the browser test finds views and drive sliders by class
         super().__init__()
+        self.add_class("kinlab-widget")
         own_by_cell(self)
 
     def _set_image(self, data: bytes) -> None:
@@ -195,8 +197,11 @@ class PoseWidget(_RigView):
         super().__init__(rig, size, scene_options)
         skel = rig.skeleton
         self.pose = skel.xzx.copy()
-        self.bone = W.Dropdown(description="bone", options=[(nm, i) for i, nm in enumerate(skel.names)])
+        free = skel.xzx_max > skel.xzx_min  # (n, 3) angles that may move
+        first = int(np.flatnonzero(free.any(axis=1))[0]) if free.any() else 0
+        self.bone = W.Dropdown(description="bone", options=[(nm, i) for i, nm in enumerate(skel.names)], value=first)
         self.sliders = [_angle_slider(s) for s in ("θ1 twist", "θ2 bend", "θ3 twist")]
+        self.sliders[int(np.argmax(free[first]))].add_class("kinlab-drive")
         self.method = W.ToggleButtons(options=[("LBS", "lbs"), ("DQS", "dqs")], value="lbs")
         self.reset = W.Button(description="reset pose", icon="undo")
         self._syncing = False
@@ -265,6 +270,7 @@ class TimelineWidget(_RigView):
         self.time = W.FloatSlider(
             description="t (s)", min=anim.start, max=end, step=1 / fps, readout_format=".2f", continuous_update=True
         )
+        self.time.add_class("kinlab-drive")
         self.play = W.Play(min=0, max=round((end - anim.start) * fps), interval=round(1000 / fps), repeat=True)
         self.play.observe(lambda ch: setattr(self.time, "value", anim.start + ch["new"] / fps), "value")
         self.interpolation = W.ToggleButtons(
