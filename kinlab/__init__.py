@@ -44,6 +44,7 @@ from .splines import (
     smoothstep,
     tcb_interpolation,
 )
+from .weights import automatic_weights, bone_columns, cotangent_laplacian, normalize, paint, prune, smooth
 
 __version__ = "0.1.0"
 
@@ -85,4 +86,6 @@ __all__ = [
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
     "solve_ik", "solve_ik_batch", "IKResult",
+    # skinning weights
+    "automatic_weights", "bone_columns", "cotangent_laplacian", "normalize", "prune", "smooth", "paint",
 ]  # fmt: skip
