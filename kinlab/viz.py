@@ -9,6 +9,7 @@ kinlab`` stays light.  A Scene is not thread-safe: create, update and render it 
 
 from __future__ import annotations
 
+import copy
 import ctypes.util
 import io
 import os
@@ -321,6 +322,7 @@ class Scene:
         method: str | None = None,
         animation: Any = None,
         vertices: ArrayLike | None = None,
+        weights: Any = None,
     ) -> None:
         """Pose the scene and change what is shown; every argument is optional.
 
@@ -330,8 +332,16 @@ class Scene:
         method     "lbs" or "dqs"
         animation  an :class:`~kinlab.Animation` whose tip paths (``paths`` bones) are drawn
         vertices   (nv, 3) posed mesh positions computed elsewhere (replaces skinning)
+        weights    (nv, nw) new skinning weights (dense or sparse) for the mesh
         """
         self._check_open()
+        if weights is not None and "mesh" in self.data:
+            self.rig = copy.copy(self.rig)  # our own view of the rig: the caller's keeps its weights
+            self.rig.weights = weights
+            self._M = lbs_matrix(self.rig.vertices, weights)
+            self._N = _normal_matrix(self._rest_normals, weights)
+            T = forward_kinematics(self.skel) if T is None else T
+            coloring = self._coloring if coloring is None else coloring
         if method is not None:
             if method not in METHODS:
                 raise KinlabValueError(f"method: expected one of {METHODS}, got {method!r}")
@@ -455,7 +465,7 @@ class Scene:
         P = np.vstack(pts) if pts else np.zeros((1, 3))
         center = 0.5 * (P.min(0) + P.max(0))
         radius = max(np.linalg.norm(P - center, axis=1).max(), 1e-3)
-        if self.rig.animation is not None and self.rig.animation.n_keys:
+        if len(self._paths) and self.rig.animation is not None and self.rig.animation.n_keys:
             # frame the whole animation's reach, not only the first pose
             T = forward_kinematics(
                 self.skel, self.rig.animation.sample(np.linspace(self.rig.animation.start, self.rig.animation.end, 24))

@@ -20,10 +20,14 @@ import numpy as np
 
 from .animation import INTERPOLATIONS, Animation
 from .errors import KinlabError
+from .ik import end_effectors_objective_and_gradient, projected_gradient_descent
+from .ik_solver import solve_ik
+from .kinematics import tips
 from .rig import Rig
 from .viz import Scene, own_by_cell
+from .weights import automatic_weights
 
-__all__ = ["PoseWidget", "RenderThread", "TimelineWidget"]
+__all__ = ["IKWidget", "PoseWidget", "RenderThread", "TimelineWidget", "WeightsWidget"]
 
 _LABELS = {"linear": "linear", "catmull_rom": "Catmull-Rom", "tcb": "TCB"}
 
@@ -59,7 +63,9 @@ class RenderThread:
     def post(self, **state: Any) -> None:
         """Ask for a frame with ``state`` (keyword arguments of :meth:`Scene.update`); never blocks.
 
-        Posts that arrive while a frame is being drawn are merged, newest value per key.
+        Posts that arrive while a frame is being drawn are merged, newest value per key.  A
+        ``compute`` entry is a function run on the render thread before drawing whose returned
+        dict joins the state: slow work (an IK solve) is coalesced like the frames it feeds.
         """
         with self._cond:
             self._pending.update(state)
@@ -123,6 +129,9 @@ class RenderThread:
                 self._cond.notify_all()
 
     def _draw(self, state: dict[str, Any], posted: float) -> None:
+        compute = state.pop("compute", None)
+        if compute is not None:
+            state.update(compute())
         self.scene.update(**state)
         self._on_frame(self.scene.encode(self._fmt))
         self.frames += 1
@@ -140,28 +149,43 @@ class _RigView(W.VBox):
         if not isinstance(rig, Rig):
             raise KinlabError(f"rig: expected a kinlab.Rig, got {type(rig).__name__}")
         self.rig = rig
-        self.image = W.Image(format="jpeg", width=size[0], height=size[1], layout=W.Layout(border="1px solid #ddd"))
         self.status = W.HTML("")
-        self.renderer = RenderThread(
-            lambda: Scene(rig, window_size=size, cell_owned=False, **scene_options), self._set_image, self._set_error
-        )
-        self.image.add_class("kinlab-view")  # the browser test finds views and drive sliders by class
+        self._views: list[tuple[W.Image, RenderThread]] = []
+        self.image, self.renderer = self._add_view(size, scene_options)
         super().__init__()
-        self.add_class("kinlab-widget")
+        self.add_class("kinlab-widget")  # the browser test finds widgets, views and drive sliders by class
         own_by_cell(self)
 
-    def _set_image(self, data: bytes) -> None:
-        self.image.value = data
+    def _add_view(self, size: tuple[int, int], scene_options: dict[str, Any]) -> tuple[W.Image, RenderThread]:
+        """A 3D picture and the render thread that feeds it."""
+        image = W.Image(format="jpeg", width=size[0], height=size[1], layout=W.Layout(border="1px solid #ddd"))
+        image.add_class("kinlab-view")
+        rig = self.rig
+
+        def show(data: bytes) -> None:
+            image.value = data
+
+        renderer = RenderThread(
+            lambda: Scene(rig, window_size=size, cell_owned=False, **scene_options), show, self._set_error
+        )
+        self._views.append((image, renderer))
+        return image, renderer
+
+    def _post(self, **state: Any) -> None:
+        """The same state to every view."""
+        for _, renderer in self._views:
+            renderer.post(**state)
 
     def _set_error(self, message: str) -> None:
         self.status.value = f"<span style='color:#b00'>{message}</span>"
 
     def wait(self, timeout: float = 10.0) -> bool:
-        """Block until the view shows the newest state (for scripts and tests)."""
-        return self.renderer.wait(timeout)
+        """Block until every view shows the newest state (for scripts and tests)."""
+        return all(renderer.wait(timeout) for _, renderer in self._views)
 
     def close(self) -> None:
-        self.renderer.close()
+        for _, renderer in self._views:
+            renderer.close()
         super().close()
 
 
@@ -391,3 +415,167 @@ class TimelineWidget(_RigView):
             ax.grid(alpha=0.3)
 
         self.plot.value = _figure_png(draw)
+
+
+class IKWidget(_RigView):
+    """Drag goals and watch IK pose the rig.
+
+    One goal per end effector (bones ``bones``, default ``rig.ik_bones``), moved with x/y/z
+    sliders; the rig is re-solved from its current pose after every move.  The solver is either
+    the textbook projected gradient descent (SPEC; ``iterations`` steps) or :func:`solve_ik`.
+    "replay" animates the last solve's iterations; the plot shows its energy per iteration.
+    """
+
+    def __init__(
+        self, rig: Rig, bones: Any = None, *, size: tuple[int, int] = (800, 600), **scene_options: Any
+    ) -> None:
+        skel = rig.skeleton
+        self.bones = [int(b) for b in (rig.ik_bones if bones is None else bones)]
+        if not self.bones:
+            raise KinlabError("bones: expected at least one end-effector bone (the rig has no ik_bones)")
+        self.pose = skel.xzx.copy()
+        self.goals = tips(skel, self.bones).copy()  # (k, 3) start at the current tips
+        super().__init__(rig, size, dict(scene_options, effectors=self.bones, goals=self.goals))
+        reach = float(skel.length.sum())
+        center = self.goals.mean(axis=0)
+        self.goal = W.Dropdown(description="goal", options=[(skel.names[b], k) for k, b in enumerate(self.bones)])
+        self.xyz = [
+            W.FloatSlider(
+                description=c, min=round(center[i] - reach, 2), max=round(center[i] + reach, 2), step=0.01,
+                readout_format=".2f", continuous_update=True, layout=W.Layout(width="360px"),
+            )
+            for i, c in enumerate("xyz")
+        ]  # fmt: skip
+        self.xyz[0].add_class("kinlab-drive")
+        self.solver = W.ToggleButtons(
+            options=[("gradient descent", "pgd"), ("solve_ik", "solve_ik")], value="pgd", description="solver"
+        )
+        self.iterations = W.IntSlider(description="iterations", min=1, max=500, value=50)
+        self.replay = W.Button(description="replay iterations", icon="play")
+        self.counter = W.HTML("")
+        self.plot = W.Image(format="png")
+        self._history: list[tuple[np.ndarray, float]] = []
+        self._syncing = False
+        self.goal.observe(lambda _: self._show_goal(), "value")
+        for i, sl in enumerate(self.xyz):
+            sl.observe(lambda ch, i=i: self._on_goal(i, ch["new"]), "value")
+        self.replay.on_click(lambda _: threading.Thread(target=self._replay, daemon=True).start())
+        self._show_goal()
+        controls = W.VBox([self.goal, *self.xyz, self.solver, self.iterations, self.replay, self.counter, self.plot])
+        self.children = [W.HBox([self.image, controls]), self.status]
+
+    def _show_goal(self) -> None:
+        self._syncing = True
+        try:
+            for i, sl in enumerate(self.xyz):
+                sl.value = float(np.clip(self.goals[self.goal.value, i], sl.min, sl.max))
+        finally:
+            self._syncing = False
+
+    def _on_goal(self, i: int, value: float) -> None:
+        if self._syncing:
+            return
+        self.goals[self.goal.value, i] = value
+        goals = self.goals.copy()
+        self.renderer.post(goals=goals, compute=lambda: {"xzx": self.solve(goals)})
+
+    def solve(self, goals: np.ndarray) -> np.ndarray:
+        """Solve for ``goals`` ((k, 3)) from the current pose with the chosen solver; returns the pose."""
+        skel, start = self.rig.skeleton, self.pose.copy()
+        history = [(start, np.nan)]
+        if self.solver.value == "pgd":
+            f, grad_f, proj = end_effectors_objective_and_gradient(skel, self.bones, goals.ravel())
+            history[0] = (start, f(start.ravel()))
+            a = projected_gradient_descent(
+                f, grad_f, proj, self.iterations.value, start.ravel(),
+                callback=lambda it, z, e: history.append((z.reshape(-1, 3).copy(), e)),
+            )  # fmt: skip
+            pose = a.reshape(-1, 3)
+        else:
+            res = solve_ik(
+                skel, goals, self.bones, a0=start, max_iters=self.iterations.value,
+                callback=lambda it, a, e: history.append((np.array(a).reshape(-1, 3), e)),
+            )  # fmt: skip
+            pose = res.angles
+        self.pose, self._history = pose, history
+        energy = history[-1][1] if len(history) > 1 else float("nan")
+        self.counter.value = f"{len(history) - 1} iterations, E = {energy:.3g}"
+        self._draw_plot()
+        return pose
+
+    def _replay(self) -> None:
+        """Show the last solve's iterations one after another (each drawn, none skipped)."""
+        for k, (pose, energy) in enumerate(self._history):
+            self.renderer.post(xzx=pose)
+            self.renderer.wait()
+            self.counter.value = f"iteration {k}/{len(self._history) - 1}, E = {energy:.3g}"
+
+    def _draw_plot(self) -> None:
+        energy = np.array([e for _, e in self._history[1:]], float)
+
+        def draw(ax: Any) -> None:
+            if energy.size:
+                ax.semilogy(np.arange(1, energy.size + 1), np.maximum(energy, 1e-16), ".-")
+            ax.set_xlabel("iteration")
+            ax.set_ylabel("E(a)")
+            ax.grid(alpha=0.3)
+
+        self.plot.value = _figure_png(draw, size=(4.2, 2.4))
+
+
+class WeightsWidget(_RigView):
+    """Look at skinning weights.
+
+    Top: the chosen bone's weights as a heat map, from the rig's own weights or computed by
+    :func:`~kinlab.weights.automatic_weights` (bone heat or envelope).  Bottom: LBS and DQS side
+    by side with the chosen bone twisted by ``twist`` degrees (θ1), to show LBS's candy-wrapper
+    collapse that DQS avoids.
+    """
+
+    def __init__(self, rig: Rig, *, size: tuple[int, int] = (640, 420), **scene_options: Any) -> None:
+        if rig.weights is None:
+            raise KinlabError(f"rig {rig.name!r} has no skinning weights to show")
+        super().__init__(rig, size, dict(scene_options, coloring="heat", skeleton=True))
+        skel = rig.skeleton
+        half = (size[0] // 2, size[1] * 3 // 4)
+        self.lbs_image, _ = self._add_view(half, dict(scene_options, method="lbs", coloring="weights"))
+        self.dqs_image, _ = self._add_view(half, dict(scene_options, method="dqs", coloring="weights"))
+        weighted = [b for b in range(skel.n_bones) if skel.weight_index[b] >= 0]
+        middle = weighted[len(weighted) // 2]
+        self.bone = W.Dropdown(description="bone", options=[(skel.names[b], b) for b in weighted], value=middle)
+        self.source = W.ToggleButtons(
+            options=[("file", "file"), ("bone heat", "heat"), ("envelope", "envelope")], description="weights"
+        )
+        self.twist = W.FloatSlider(description="twist", min=-180, max=180, step=5, value=0, readout_format=".0f")
+        self.twist.add_class("kinlab-drive")
+        self._weights = {"file": rig.weights}
+        self.bone.observe(lambda _: self._on_bone(), "value")
+        self.source.observe(lambda _: self._on_source(), "value")
+        self.twist.observe(lambda _: self._post(xzx=self.pose()), "value")
+        self._on_bone()
+        labels = W.HBox([W.HTML("<b>linear blend (LBS)</b>"), W.HTML("<b>dual quaternion (DQS)</b>")])
+        labels.layout.justify_content = "space-around"
+        self.children = [
+            W.HBox([self.image, W.VBox([self.bone, self.source, self.twist])]),
+            labels,
+            W.HBox([self.lbs_image, self.dqs_image]),
+            self.status,
+        ]
+
+    def pose(self) -> np.ndarray:
+        """(n, 3): the rest pose with the chosen bone twisted (θ1 = twist, unclamped: a demonstration)."""
+        a = np.zeros((self.rig.skeleton.n_bones, 3))
+        a[self.bone.value, 0] = self.twist.value
+        return a
+
+    def _on_bone(self) -> None:
+        self.renderer.post(bone=self.bone.value)
+        self._post(xzx=self.pose())
+
+    def _on_source(self) -> None:
+        source, rig = self.source.value, self.rig
+        if source not in self._weights:
+            self.status.value = f"computing {source} weights…"
+            self._weights[source] = automatic_weights(rig.vertices, rig.faces, rig.skeleton, method=source)
+            self.status.value = ""
+        self._post(weights=self._weights[source])
