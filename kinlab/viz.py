@@ -14,6 +14,7 @@ import ctypes.util
 import io
 import os
 import sys
+import threading
 import weakref
 from collections.abc import Sequence
 from typing import Any
@@ -79,11 +80,18 @@ def _configure_offscreen() -> None:
         os.environ["VTK_DEFAULT_OPENGL_WINDOW"] = "vtkOSOpenGLRenderWindow"
 
 
-def _pyvista() -> Any:
-    _configure_offscreen()
-    import pyvista
+_IMPORT_LOCK = threading.Lock()
 
-    return pyvista
+
+def _pyvista() -> Any:
+    """pyvista, imported once under a lock: its lazily loaded attributes are not safe to resolve
+    from two render threads at once (two widgets made in quick succession)."""
+    with _IMPORT_LOCK:
+        _configure_offscreen()
+        import pyvista
+
+        pyvista.Plotter, pyvista.PolyData  # noqa: B018 (resolve the lazy attributes now)
+        return pyvista
 
 
 def _bone_shape() -> tuple[np.ndarray, np.ndarray]:
@@ -132,13 +140,14 @@ def _normal_matrix(N: np.ndarray, W: Any) -> np.ndarray:
     return (W[:, :, None] * N[:, None, :]).reshape(len(N), -1)
 
 
-# Scenes by the notebook cell that made them, so re-running a cell closes the old ones.
-_CELL_OWNED: dict[str, list[weakref.ref]] = {}
-_current_cell: list[str | None] = [None]
+# What each notebook cell made on its latest run, so re-running a cell closes the old objects.
+_CELL_OWNED: dict[str, tuple[int, list[weakref.ref]]] = {}
+_current_cell: list[Any] = [None, 0]  # [cell id or None, run number]
 
 
 def _cell_hook(info: Any) -> None:
     _current_cell[0] = getattr(info, "cell_id", None)
+    _current_cell[1] += 1
 
 
 def _install_cell_hook() -> None:
@@ -151,24 +160,24 @@ def _install_cell_hook() -> None:
 
 
 def own_by_cell(obj: Any) -> None:
-    """Close what the current notebook cell made on its previous run, and register ``obj`` instead.
+    """Register ``obj`` (which has ``close()``) with the running notebook cell; on the cell's next
+    run, the first object it makes closes everything the previous run made.
 
-    ``obj`` needs a ``close()`` method.  Outside IPython (scripts, tests) nothing is closed.
+    Outside IPython (scripts, tests) nothing is registered or closed.
     """
     _install_cell_hook()
-    cell = _current_cell[0]
+    cell, run = _current_cell
     if cell is None:
         return
-    owned = _CELL_OWNED.get(cell, [])
-    if getattr(obj, "_kinlab_owner_cell", None) != cell:
+    last_run, owned = _CELL_OWNED.get(cell, (run, []))
+    if last_run != run:
         for ref in owned:
             old = ref()
-            if old is not None and old is not obj:
+            if old is not None:
                 old.close()
         owned = []
-    obj._kinlab_owner_cell = cell
     owned.append(weakref.ref(obj))
-    _CELL_OWNED[cell] = owned
+    _CELL_OWNED[cell] = (run, owned)
 
 
 class Scene:

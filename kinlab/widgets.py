@@ -24,7 +24,7 @@ from .ik import end_effectors_objective_and_gradient, projected_gradient_descent
 from .ik_solver import solve_ik
 from .kinematics import tips
 from .rig import Rig
-from .viz import Scene, own_by_cell
+from .viz import Scene, _pyvista, own_by_cell
 from .weights import automatic_weights
 
 __all__ = ["IKWidget", "PoseWidget", "RenderThread", "TimelineWidget", "WeightsWidget"]
@@ -150,6 +150,7 @@ class _RigView(W.VBox):
             raise KinlabError(f"rig: expected a kinlab.Rig, got {type(rig).__name__}")
         self.rig = rig
         self.status = W.HTML("")
+        _pyvista()  # import it here, before any render thread needs it
         self._views: list[tuple[W.Image, RenderThread]] = []
         self.image, self.renderer = self._add_view(size, scene_options)
         super().__init__()
@@ -177,7 +178,7 @@ class _RigView(W.VBox):
             renderer.post(**state)
 
     def _set_error(self, message: str) -> None:
-        self.status.value = f"<span style='color:#b00'>{message}</span>"
+        self.status.value = f"<span class='kinlab-error' style='color:#b00'>{message}</span>"
 
     def wait(self, timeout: float = 10.0) -> bool:
         """Block until every view shows the newest state (for scripts and tests)."""

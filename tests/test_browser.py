@@ -188,6 +188,8 @@ def test_notebook_in_browser(browser_page, lab, notebook):
         page.screenshot(path=os.path.join(os.environ["KINLAB_BROWSER_SHOTS"], f"{notebook.stem}.png"), full_page=True)
     errors = page.locator("[data-mime-type='application/vnd.jupyter.stderr']")
     assert errors.count() == 0, f"{name}: a cell wrote to stderr:\n" + "\n---\n".join(errors.all_inner_texts())[:4000]
+    failed = page.locator(".kinlab-widget .kinlab-error")
+    assert failed.count() == 0, f"{name}: a widget reported an error: {failed.all_inner_texts()}"
     widgets = page.locator(".kinlab-widget")
     results = []
     for i in range(widgets.count()):

@@ -1,0 +1,249 @@
+"""Scene and widgets in the kernel: in-place updates, pictures, coalescing, threads, no leaks."""
+
+from __future__ import annotations
+
+import threading
+import types
+
+import numpy as np
+import pytest
+
+import kinlab as kl
+
+pytest.importorskip("pyvista", reason="the 3D views need the jupyter extra: pip install '.[jupyter]'")
+pytest.importorskip("ipywidgets", reason="the widgets need the jupyter extra: pip install '.[jupyter]'")
+
+from kinlab import viz, widgets  # noqa: E402
+
+
+@pytest.fixture
+def arm():
+    return kl.demo_rig("robot-arm")
+
+
+def test_scene_updates_points_in_place_and_the_picture_changes(arm):
+    with viz.Scene(arm, paths=arm.ik_bones, window_size=(200, 150), cell_owned=False) as scene:
+        actors = dict(scene.actors)
+        data = {k: v for k, v in scene.data.items()}
+        before = {k: np.array(v.points) for k, v in data.items()}
+        img0 = scene.image()
+        pose = arm.animation.sample(1.0)
+        scene.update(pose)
+        img1 = scene.image()
+        assert scene.actors == actors and all(scene.actors[k] is actors[k] for k in actors)
+        assert all(scene.data[k] is data[k] for k in data)
+        assert scene.plotter.renderer.GetActors().GetNumberOfItems() + scene._top.GetActors().GetNumberOfItems() == len(
+            actors
+        )
+        for name in ("mesh", "bones", "joints", "effectors"):
+            assert not np.allclose(np.array(data[name].points), before[name]), name
+        # the drawn points are exactly kinlab's FK and skinning
+        skel = arm.skeleton.at(pose)
+        np.testing.assert_allclose(data["joints"].points, kl.tails(skel), atol=1e-6)
+        np.testing.assert_allclose(data["effectors"].points, kl.tips(skel, arm.ik_bones), atol=1e-6)
+        np.testing.assert_allclose(data["mesh"].points, arm.deform(pose), atol=1e-6)
+        assert img0.shape == img1.shape == (150, 200, 3) and img0.dtype == np.uint8
+        assert img1.std() > 5 and np.abs(img1.astype(int) - img0).sum() > 0
+
+
+def test_scene_colorings_methods_and_errors():
+    finger = kl.demo_rig("finger")
+    with viz.Scene(finger, window_size=(120, 90), coloring="heat", bone=1, cell_owned=False) as scene:
+        rgb = np.array(scene.data["mesh"].point_data["rgb"])
+        w = finger.weights[:, 1]
+        assert rgb[w.argmax()][0] > rgb[w.argmax()][2]  # red where the weight is 1
+        assert rgb[w.argmin()][2] > rgb[w.argmin()][0]  # blue where it is 0
+        scene.update(coloring="weights")
+        expected = (viz.weight_colors(finger.weights) * 255).astype(np.uint8)
+        np.testing.assert_array_equal(scene.data["mesh"].point_data["rgb"], expected)
+        twist = np.zeros((4, 3))
+        twist[1, 0] = 150
+        scene.update(twist, method="dqs")
+        T = kl.forward_kinematics(finger.skeleton, twist)
+        np.testing.assert_allclose(
+            scene.data["mesh"].points,
+            kl.dual_quaternion_skinning(finger.vertices, finger.skeleton, T, finger.weights),
+            atol=1e-6,
+        )
+        with pytest.raises(kl.KinlabValueError, match="coloring"):
+            scene.update(coloring="rainbow")
+        with pytest.raises(kl.KinlabValueError, match="method"):
+            scene.update(method="magic")
+    with pytest.raises(kl.KinlabValueError, match="closed"):
+        scene.update(twist)
+
+
+def test_skinned_normals_match_recomputed_normals_for_rigid_parts(arm):
+    pose = arm.animation.sample(2.0)
+    with viz.Scene(arm, window_size=(64, 48), cell_owned=False) as scene:
+        scene.update(pose)
+        N = np.array(scene.data["mesh"].point_data["Normals"])
+    # the arm's parts are rigid, so blended normals equal the posed mesh's own normals
+    np.testing.assert_allclose(N, viz._vertex_normals(arm.deform(pose), arm.faces), atol=1e-6)
+
+
+def test_rerunning_a_cell_closes_the_scene_it_made(arm, monkeypatch):
+    monkeypatch.setattr(viz, "_install_cell_hook", lambda: None)
+    monkeypatch.setattr(viz, "_CELL_OWNED", {})
+    viz._cell_hook(types.SimpleNamespace(cell_id="cell-A"))
+    first = keep = other = again = None
+    try:
+        first = viz.Scene(arm, window_size=(64, 48))
+        keep = [viz.Scene(arm, window_size=(64, 48)) for _ in range(2)]  # one run may make several
+        assert not first.closed and not any(s.closed for s in keep)
+        viz._cell_hook(types.SimpleNamespace(cell_id="cell-B"))
+        other = viz.Scene(arm, window_size=(64, 48))
+        viz._cell_hook(types.SimpleNamespace(cell_id="cell-A"))  # cell A runs again
+        again = viz.Scene(arm, window_size=(64, 48))
+        assert first.closed and all(s.closed for s in keep) and not again.closed and not other.closed
+        assert len(viz._CELL_OWNED["cell-A"][1]) == 1
+    finally:
+        viz._cell_hook(types.SimpleNamespace(cell_id=None))
+        for s in (first, *(keep or []), other, again):
+            if s is not None:
+                s.close()
+
+
+class _SlowScene:
+    """Stands in for a Scene: records the states it is given and on which thread."""
+
+    def __init__(self, gate: threading.Event) -> None:
+        self.gate, self.states, self.threads, self.closed = gate, [], set(), False
+
+    def update(self, **state):
+        self.gate.wait(5)
+        self.states.append(state)
+        self.threads.add(threading.get_ident())
+
+    def encode(self, fmt):
+        return b"picture"
+
+    def close(self):
+        self.closed = True
+        self.threads.add(threading.get_ident())
+
+
+def test_render_thread_draws_only_the_newest_state_on_its_own_thread():
+    gate = threading.Event()
+    scene = _SlowScene(gate)
+    frames = []
+    made_on = []
+
+    def make():
+        made_on.append(threading.get_ident())
+        return scene
+
+    r = widgets.RenderThread(make, frames.append)
+    r.post(xzx=0)  # the first frame blocks on the gate ...
+    posters = [threading.Thread(target=r.post, kwargs={"xzx": v, "bone": v}) for v in range(1, 30)]
+    for t in posters:  # ... while other threads (like comm subshells) keep posting
+        t.start()
+    for t in posters:
+        t.join()
+    r.post(xzx=99)
+    gate.set()
+    assert r.wait(10)
+    r.close()
+    # initial frame, maybe the first post, then one merged frame with the newest xzx
+    assert len(scene.states) <= 3 and scene.states[-1]["xzx"] == 99
+    assert scene.closed and not r.alive
+    assert scene.threads == {made_on[0]} and made_on[0] != threading.get_ident()
+    assert frames and all(f == b"picture" for f in frames)
+
+
+def test_render_thread_reports_errors_and_keeps_going():
+    errors = []
+
+    class Failing(_SlowScene):
+        def update(self, **state):
+            if state.get("bad"):
+                raise kl.KinlabValueError("bad state")
+
+    gate = threading.Event()
+    gate.set()
+    r = widgets.RenderThread(lambda: Failing(gate), lambda data: None, errors.append)
+    r.post(bad=True)
+    assert r.wait(10)
+    r.post(bad=False)
+    assert r.wait(10) and r.frames == 2
+    r.close()
+    assert errors == ["KinlabValueError: bad state"]
+
+
+def test_pose_widget_moves_the_picture_and_respects_limits(arm):
+    w = kl.PoseWidget(arm, size=(160, 120))
+    try:
+        assert w.wait()
+        first = w.image.value
+        assert first[:2] == b"\xff\xd8"  # a JPEG
+        bone = w.bone.value
+        free = [s for s in w.sliders if not s.disabled]
+        assert free and arm.skeleton.xzx_max[bone][[not s.disabled for s in w.sliders]].min() > 0
+        free[0].value = 1e6  # clamped by the slider to the joint limit
+        assert w.wait()
+        k = w.sliders.index(free[0])
+        assert w.pose[bone, k] == min(arm.skeleton.xzx_max[bone, k], 180)
+        assert w.image.value != first
+        w.reset.click()
+        assert w.wait() and not w.pose.any()
+    finally:
+        w.close()
+    assert not w.renderer.alive
+
+
+def test_timeline_widget_edits_keys_and_switches_interpolation(arm):
+    w = kl.TimelineWidget(arm, size=(160, 120))
+    try:
+        w.bone.value = 3
+        w.time.value = 1.25
+        w.angles[1].value = 33.0
+        w._edit("set")
+        assert any(np.isclose(t, 1.25) and np.isclose(v[1], 33) for t, v in w.animation.keys(3))
+        np.testing.assert_allclose(w.animation.sample(1.25)[3], [0, 33, 0])
+        assert arm.animation.n_keys == 21  # the rig's own animation is untouched
+        w.key.value = 1.25
+        w.time.value = 1.75
+        w._edit("move")
+        times = [t for t, _ in w.animation.keys(3)]
+        assert 1.75 in times and 1.25 not in times
+        w.key.value = 1.75
+        w._edit("delete")
+        assert 1.75 not in [t for t, _ in w.animation.keys(3)]
+        w.interpolation.value = "tcb"
+        w.tcb[0].value = 0.5
+        assert w.animation.interpolation == "tcb" and w.animation.tension == 0.5
+        assert w.plot.value[:4] == b"\x89PNG"
+        assert w.wait()
+    finally:
+        w.close()
+
+
+def test_ik_widget_reaches_a_moved_goal(arm):
+    w = kl.IKWidget(arm, size=(160, 120))
+    try:
+        assert w.wait()
+        w.solver.value = "solve_ik"
+        w.xyz[1].value = w.xyz[1].value - 0.3  # the hand starts straight up, at full reach
+        w.xyz[0].value = w.xyz[0].value + 0.25
+        assert w.wait()
+        reached = kl.tips(arm.skeleton.at(w.pose), w.bones)
+        np.testing.assert_allclose(reached, w.goals, atol=1e-4)
+        assert (w.pose >= arm.skeleton.xzx_min).all() and (w.pose <= arm.skeleton.xzx_max).all()
+        assert len(w._history) > 1 and "iterations" in w.counter.value
+    finally:
+        w.close()
+
+
+def test_weights_widget_views_and_sources():
+    finger = kl.demo_rig("finger")
+    w = kl.WeightsWidget(finger, size=(200, 140))
+    try:
+        assert w.wait()
+        lbs, dqs = w.lbs_image.value, w.dqs_image.value
+        w.twist.value = 150
+        assert w.wait() and w.lbs_image.value != lbs and w.dqs_image.value != dqs
+        w.source.value = "heat"
+        assert w.wait() and "heat" in w._weights and w.status.value == ""
+    finally:
+        w.close()
+    assert not any(r.alive for _, r in w._views)
