@@ -109,9 +109,8 @@ def main() -> None:
     big, small = kernel(rig, (800, 600)), kernel(rig, (400, 300))
     for key in big:
         print(f"| {key} | {stats(big[key])} | {stats(small[key])} |")
-    print(
-        f"| baseline: empty scene, render + JPEG | {stats(empty_scene((800, 600)))} | {stats(empty_scene((400, 300)))} |"
-    )
+    base = [stats(empty_scene(size)) for size in ((800, 600), (400, 300))]
+    print(f"| baseline: empty scene, render + JPEG | {base[0]} | {base[1]} |")
     if args.browser:
         print("\n| notebook#widget | key press -> new picture loaded in chromium |\n| --- | --- |")
         for key, ms in sorted(browser().items()):

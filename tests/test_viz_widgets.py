@@ -13,7 +13,7 @@ import kinlab as kl
 pytest.importorskip("pyvista", reason="the 3D views need the jupyter extra: pip install '.[jupyter]'")
 pytest.importorskip("ipywidgets", reason="the widgets need the jupyter extra: pip install '.[jupyter]'")
 
-from kinlab import viz, widgets  # noqa: E402
+from kinlab import viz, widgets
 
 
 @pytest.fixture
