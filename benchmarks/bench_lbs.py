@@ -53,10 +53,12 @@ def run(quick: bool = False) -> Section:
 
         t_igl = compare({"igl.lbs_matrix": lambda: igl.lbs_matrix(V, W)}, repeats=3)["igl.lbs_matrix"].median
         M_igl = igl.lbs_matrix(V, W)
-        M_igl4 = sp.csr_matrix(igl.lbs_matrix(V, W4.toarray()))
+        M_igl4 = igl.lbs_matrix(V, W4.toarray())
+        M_igl4_csr = sp.csr_matrix(M_igl4)
         igl_note = (
             f"libigl python binding (pip `libigl`): `M = igl.lbs_matrix(V, W)` once per mesh ({fmt_time(t_igl)}), "
-            "then `M @ T_stack` per frame (for 4-sparse W, M converted to scipy CSR)"
+            "then `M @ T_stack` per frame (libigl returns a dense M, also for sparse W: that route is the target's; "
+            "M converted to scipy CSR by hand is shown too)"
         )
     except ImportError:
         M_igl = None
@@ -78,6 +80,8 @@ def run(quick: bool = False) -> Section:
         if M_igl is not None:
             Mx = M_igl if dense else M_igl4
             cands["libigl lbs_matrix route (M @ T)"] = lambda Mx=Mx: Mx @ S
+            if not dense:
+                cands["libigl M made scipy CSR by hand, M @ T"] = lambda: M_igl4_csr @ S
         nbytes = (Wx.nbytes if dense else Wx.data.nbytes + Wx.indices.nbytes + Wx.indptr.nbytes) + V.nbytes
         src = np.ones(nbytes // 8)
         dst = np.empty_like(src)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -52,11 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--blas-threads", type=int, help="set OPENBLAS_NUM_THREADS for this run")
     args = p.parse_args(argv)
     date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
-    command = (
-        "python benchmarks/run.py"
-        + (" --quick" if args.quick else "")
-        + ("" if args.only == list(SUITES) else " --only " + " ".join(args.only))
-    )
+    command = shlex.join(["python", "benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)])
     t0 = time.perf_counter()
     sections = []
     for name in args.only:

@@ -26,6 +26,8 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     a = skeleton.xzx if xzx is None else as_array(xzx, "xzx", ("...", n, 3))
     if a.ndim > 3:
         raise ValueError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
+    if n == 0:
+        return np.zeros(a.shape[:-1] + (4, 4))
     plan = _plan(skeleton)
     # Bone-major layout (n, P, 4, 4), bones in the plan's depth order: each bone's poses are one
     # contiguous block and each tree level one contiguous range.

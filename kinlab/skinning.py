@@ -97,18 +97,18 @@ def linear_blend_skinning(
     W = _as_weights(W, V.shape[0], skeleton.n_weights, finite=sp.issparse(W))
     S = stack_transforms(skeleton, T).reshape(-1, 12)  # (nw, 12): per column, rows of [R | t]ᵀ
     # Blend the transforms first, one BLAS / sparse product that reads W once, then apply them.
-    # The extra all-ones row yields each vertex's weight sum for free (for the check and NaN test).
-    St = np.ones((13, S.shape[0]))
-    St[:12] = S.T
+    # The extra all-ones column of X yields each vertex's weight sum for free (check and NaN test).
+    X = np.ones((S.shape[0], 13))
+    X[:, :12] = S
     if sp.issparse(W):
-        P = W @ St.T  # (nv, 13) from scipy's sparse x dense product
+        P = W @ X  # (nv, 13) from scipy's sparse x dense product
         wmin = W.data.min(initial=0.0)
         sums = P[:, 12]
         # Row-major blend: a per-vertex einsum beats transposing it for the blocked apply below.
         posed = np.einsum("vck,vc->vk", P[:, :9].reshape(-1, 3, 3), V) + P[:, 9:12]
     else:
         with np.errstate(invalid="ignore", over="ignore"):  # inf weights: reported below
-            B = St @ W.T  # (13, nv); this orientation is the fast one for OpenBLAS
+            B = np.ascontiguousarray(X.T) @ W.T  # (13, nv); this orientation is the fast one for OpenBLAS
         wmin = W.min(initial=0.0) if check else 0.0
         sums = B[12]  # _apply_blended leaves this row alone
         if not np.isfinite(sums).all():
