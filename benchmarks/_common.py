@@ -18,6 +18,20 @@ if str(ROOT) not in sys.path:  # run from a source tree: kinlab is not installed
     sys.path.insert(0, str(ROOT))
 
 
+# The clock every benchmark reads.  ``run.py --cpu-time`` switches it to this process's CPU time,
+# which other processes' load cannot inflate (with single-threaded BLAS it equals the wall time of
+# an idle machine; with threaded BLAS it would add up the threads).
+CLOCK = {"now": time.perf_counter, "name": "wall-clock time (time.perf_counter)"}
+
+
+def use_cpu_time() -> None:
+    CLOCK.update(now=time.process_time, name="CPU time of the benchmark process (time.process_time)")
+
+
+def now() -> float:
+    return CLOCK["now"]()
+
+
 @dataclass
 class Timing:
     name: str
@@ -40,9 +54,9 @@ def compare(cands: dict[str, Callable[[], object]], repeats: int = 15, sample_s:
     """
     loops = {}
     for name, f in cands.items():  # warm up and calibrate
-        t0 = time.perf_counter()
+        t0 = now()
         f()
-        dt = time.perf_counter() - t0
+        dt = now() - t0
         loops[name] = max(1, int(sample_s / max(dt, 1e-9)))
     out = {name: Timing(name) for name in cands}
     names = list(cands)
@@ -52,10 +66,10 @@ def compare(cands: dict[str, Callable[[], object]], repeats: int = 15, sample_s:
             if r >= 3 and sum(t.seconds) > 20.0:  # a slow peer: enough samples
                 continue
             k = loops[name]
-            t0 = time.perf_counter()
+            t0 = now()
             for _ in range(k):
                 cands[name]()
-            t.seconds.append((time.perf_counter() - t0) / k)
+            t.seconds.append((now() - t0) / k)
     return out
 
 

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-from _common import Section, Target, fmt_time, table
+from _common import Section, Target, fmt_time, now, table
 
 import kinlab as kl
 
@@ -151,9 +149,9 @@ def run(quick: bool = False) -> Section:
             continue
         ok, its, ts = [], [], []
         for x in X:
-            t0 = time.perf_counter()
+            t0 = now()
             a, it = solve(x)
-            ts.append(time.perf_counter() - t0)
+            ts.append(now() - t0)
             ok.append(success(skel, a, x))
             its.append(it)
         ts = np.array(ts)
@@ -164,9 +162,9 @@ def run(quick: bool = False) -> Section:
         )
     B = 200 if quick else 1000
     XB = targets(skel, B, seed=1)
-    t0 = time.perf_counter()
+    t0 = now()
     rb = kl.solve_ik_batch(skel, XB[:, None], [N_BONES - 1], a0=np.zeros((N_BONES, 3)))
-    tb = time.perf_counter() - t0
+    tb = now() - t0
     okb = np.mean([success(skel, rb.angles[i], XB[i]) for i in range(B)])
     rows.append(
         [

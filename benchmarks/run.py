@@ -3,7 +3,7 @@
     python benchmarks/run.py            # everything (~5-10 min on 2 cores); writes benchmarks/RESULTS.md
     python benchmarks/run.py --quick    # smaller problems, prints only
     python benchmarks/run.py --only lbs fk
-    python benchmarks/run.py --blas-threads 1   # OPENBLAS_NUM_THREADS=1 (steadier on a shared 2-core box)
+    python benchmarks/run.py --blas-threads 1 --cpu-time   # on a busy shared box: see --help
 
 Peers come from the ``bench`` extra (``pip install -e .[bench]``); a missing one is reported and skipped.
 Times are medians of interleaved repeats, so load from other processes hits every candidate alike.
@@ -51,7 +51,15 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--only", nargs="+", choices=sorted(SUITES), default=list(SUITES), help="run only these suites")
     p.add_argument("--no-write", action="store_true", help="print, but do not update benchmarks/RESULTS.md")
     p.add_argument("--blas-threads", type=int, help="set OPENBLAS_NUM_THREADS for this run")
+    p.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time with this process's CPU time instead of the wall clock (immune to other processes' load; "
+        "use with --blas-threads 1)",
+    )
     args = p.parse_args(argv)
+    if args.cpu_time:
+        _common.use_cpu_time()
     date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
     command = shlex.join(["python", "benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)])
     t0 = time.perf_counter()
