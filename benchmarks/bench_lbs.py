@@ -120,6 +120,11 @@ def run(quick: bool = False) -> Section:
                 Target(f"{label}: best plain-numpy einsum / kinlab", best / kl_t, "≥ 1.5", best / kl_t >= 1.5)
             )
         sec.targets.append(Target(f"{label}: kinlab / bandwidth floor", kl_t / floor, "≤ 4", kl_t / floor <= 4))
+    sec.body.append(
+        "**OpenBLAS settings** (dense W; each row is a fresh process, since OpenBLAS reads them when it loads; "
+        "wall-clock time, because threads are the question; this machine's shell sets none of them):"
+    )
+    sec.body.append(openblas_probe(quick))
     sec.body.insert(
         0,
         igl_note + ". Times are medians of interleaved rounds; every route is checked against the per-bone loop first.",
