@@ -525,3 +525,18 @@ def test_cli_weights_writes_a_dmat_the_rig_reader_takes(tmp_path, capsys):
     np.testing.assert_allclose(W, kl.prune(kl.automatic_weights(rig.vertices, rig.faces, rig.skeleton), 2))
     assert main(["weights", "demo:dragon"]) == 1
     assert "demo rig 'dragon' does not exist" in capsys.readouterr().err
+
+
+def test_heat_weights_on_the_course_rigs(course_rig_path):
+    """Real models: several parts, holes, zero-area triangles, split seams (skips without ../shared)."""
+    rig = kl.read_rig(course_rig_path)
+    with pytest.warns(kl.KinlabWarning) as caught:
+        W = kl.automatic_weights(rig.vertices, rig.faces, rig.skeleton, sparse=True)
+    assert "triangles have zero area" in str(caught[0].message)
+    assert all("zero area" in str(w.message) or "nearest bone visible" in str(w.message) for w in caught)
+    kl.check_weights(W)
+    D = W.toarray()
+    assert D.min() >= 0
+    assert np.mean(D.argmax(axis=1) == rig.weights.argmax(axis=1)) > 0.7  # the course's rigid weights
+    T = kl.forward_kinematics(rig.skeleton)
+    np.testing.assert_allclose(kl.linear_blend_skinning(rig.vertices, rig.skeleton, T, W), rig.vertices, atol=1e-12)
