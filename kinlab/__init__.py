@@ -20,6 +20,7 @@ from .errors import (
     WeightsError,
 )
 from .ik import end_effectors_objective_and_gradient, line_search, projected_gradient_descent
+from .ik_solver import IKResult, solve_ik, solve_ik_batch
 from .io import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
 from .jacobian import kinematics_jacobian
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
@@ -47,6 +48,23 @@ from .weights import automatic_weights, bone_columns, cotangent_laplacian, norma
 
 __version__ = "0.1.0"
 
+# The 3D views and notebook widgets need the `jupyter` extra (pyvista, ipywidgets); they load on
+# first use (kl.viz.Scene, kl.widgets.PoseWidget, kl.PoseWidget) so `import kinlab` stays light.
+_LAZY = {
+    "viz": "viz", "widgets": "widgets", "Scene": "viz", "render_animation": "viz",
+    "PoseWidget": "widgets", "TimelineWidget": "widgets", "IKWidget": "widgets", "WeightsWidget": "widgets",
+}  # fmt: skip
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        return module if name == _LAZY[name] else getattr(module, name)
+    raise AttributeError(f"module 'kinlab' has no attribute {name!r}")
+
+
 __all__ = [
     "__version__",
     # errors
@@ -67,6 +85,7 @@ __all__ = [
     "demo_rig", "demo_rigs", "tube_mesh",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
+    "solve_ik", "solve_ik_batch", "IKResult",
     # skinning weights
     "automatic_weights", "bone_columns", "cotangent_laplacian", "normalize", "prune", "smooth", "paint",
 ]  # fmt: skip
