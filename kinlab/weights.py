@@ -85,7 +85,8 @@ def automatic_weights(
 
     V           (nv, 3) rest vertex positions
     F           (nf, 3) triangle vertex indices; several components, holes and non-manifold
-                edges are fine; zero-area triangles are left out (with a KinlabWarning)
+                edges are fine; zero-area triangles are left out (with a KinlabWarning) and
+                coincident vertices (split seams) are welded, so they get equal weights
     skeleton    bones with ``weight_index >= 0`` get columns (see the module docstring)
     method      "heat" (bone heat diffusion) or "envelope" (distance-to-segment falloff)
     sparse      return a scipy CSR matrix (``linear_blend_skinning`` takes it as it is)
