@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import os
 import re
@@ -462,6 +463,26 @@ def test_check_runs_public_cases_for_students(tmp_path):
     assert r.returncode == 1
     assert "NotImplementedError: line_search: write your solution here" in r.stdout
     assert "hidden" not in r.stdout.split("public cases:")[0]
+
+
+@pytest.mark.skipif(not IS_ROOT, reason="file ownership checks need root")
+def test_results_read_back_refuse_links_foreign_files_and_zip_bombs(assignment):
+    with Sandbox() as sb:
+        out = Path(tempfile.mkdtemp(dir=sb.base))
+        os.chown(out, sb.uid, sb.gid)
+        bomb = out / "0.npz"
+        with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zf:  # 100 MB of zeros, packed small
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.zeros(100 << 17))
+            zf.writestr("value.npy", member.getvalue())
+        os.symlink(assignment.data_path(True, "expected"), out / "1.npz")  # the hidden expected values
+        np.savez(out / "2.npz", value=np.ones(3))
+        np.savez(out / "3.npz", value=np.ones(3))  # not written by the sandbox user
+        for p in (bomb, out / "2.npz"):
+            os.chown(p, sb.uid, sb.gid)
+        assert bomb.stat().st_size < 1 << 20
+        files = sb._collect(out)
+    assert sorted(files) == ["2.npz"]
 
 
 def test_not_root_says_plainly_what_is_not_protected():

@@ -14,11 +14,13 @@ Everything about running untrusted code lives in this module:
   cannot read the hidden cases, the reference outputs or the solution (root-only) and cannot
   write the results file; the grader checks those permissions before grading;
 * the child gets only the inputs of the cases of its own function, and hands back plain data
-  (JSON and ``.npz`` read with ``allow_pickle=False``, opened without following links, size
-  capped), which the grader compares in its own process: nothing the child does to numpy, to
-  kinlab or to its own interpreter reaches the grader;
+  (JSON and ``.npz`` read with ``allow_pickle=False``, opened without following links, only
+  regular files owned by the sandbox user, size capped packed and unpacked), which the grader
+  compares in its own process: nothing the child does to numpy, to kinlab or to its own
+  interpreter reaches the grader;
 * its output is captured to a file and truncated; when it ends (or is killed), every process
-  it started is killed too (found by a per-run token in their environment).
+  it started is killed too (found by a per-grading token in their environment) and reaped by
+  the fork server (a child subreaper), so nothing outlives the grading.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -285,6 +288,9 @@ class Sandbox:
                 if name.endswith(".json"):
                     files[name] = json.loads(data)
                 else:
+                    with zipfile.ZipFile(io.BytesIO(data)) as zf:  # no zip bombs: cap the unpacked size
+                        if sum(i.file_size for i in zf.infolist()) > _READ_LIMIT:
+                            continue
                     with np.load(io.BytesIO(data), allow_pickle=False) as npz:
                         files[name] = {k: npz[k] for k in npz.files}
             except Exception:  # a malformed file counts as a missing one
