@@ -22,6 +22,7 @@ def _assignment(path: str | None, near: Path | None = None):
 
 def _cmd_build(args: argparse.Namespace) -> int:
     from .build import build_assignment
+    from .bundle import make_autograder_zip
 
     a = _assignment(args.assignment)
     written = build_assignment(a)
@@ -29,6 +30,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
         print(f"wrote {p.relative_to(a.root)}")
     n_cases = sum(len(f.cases) for f in a.functions.values())
     print(f"{a.name}: {len(a.functions)} functions, {n_cases} cases; {len(written) or 'no'} files changed")
+    (a.root / "build").mkdir(exist_ok=True)
+    bundle = make_autograder_zip(a, a.root / "build" / "autograder.zip")
+    print(f"wrote {bundle.relative_to(a.root)} (the Gradescope bundle; build/ is not committed)")
     return 0
 
 
@@ -87,7 +91,9 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the grading sub-commands on the ``kinlab`` parser."""
     p = sub.add_parser("assignment", help="instructors: build an assignment (template, notebook, cases, references)")
     p2 = p.add_subparsers(dest="action", metavar="ACTION", required=True)
-    b = p2.add_parser("build", help="generate the student template and notebook, the case inputs and reference outputs")
+    b = p2.add_parser(
+        "build", help="generate the student template and notebook, case inputs, reference outputs, autograder bundle"
+    )
     b.add_argument("assignment", nargs="?", default=".", help="assignment folder (holding assignment.toml)")
     b.set_defaults(func=_cmd_build)
 

@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..kinematics import transformed_tips
 from .cases import decode_skeleton
 from .spec import Case, FunctionSpec
 
@@ -193,5 +194,10 @@ def _judge_descent(spec, inputs, expected, got, reference, hidden) -> str | None
         return f"the energy went up: E(start) = {e0:.6g}, E(returned) = {e:.6g}"
     if e > e_ref * (1 + rtol) + atol:
         ref = "" if hidden else f" (the reference reaches {e_ref:.6g})"
-        return f"did not get close enough to the goals: E(start) = {e0:.6g}, E(returned) = {e:.6g}{ref}"
+        tips = transformed_tips(skel.at(z), inputs["b"]).reshape(-1, 3)
+        gaps = ", ".join(f"{d:.4g}" for d in np.linalg.norm(tips - inputs["xb0"].reshape(-1, 3), axis=1))
+        return (
+            f"did not get close enough to the goals: E(start) = {e0:.6g}, E(returned) = {e:.6g}{ref}; "
+            f"the end effectors stop {gaps} from their goals"
+        )
     return None
