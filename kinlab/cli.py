@@ -4,16 +4,19 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .demo import demo_rig, demo_rigs
-from .errors import KinlabError
-from .io import read_rig
+from .errors import KinlabError, KinlabValueError
+from .io import read_rig, write_dmat
 from .kinematics import forward_kinematics, tips
 from .rig import Rig
+from .weights import automatic_weights, prune
 
 
 def animation_report(rig: Rig, fps: float = 30.0) -> str:
@@ -47,8 +50,39 @@ def _ancestors(skel, b: int) -> list[int]:
     return out
 
 
+def _render(rig: Rig, out: str | None, fps: float) -> None:
+    """Render the rig's animation to a GIF (and MP4 with imageio-ffmpeg), with a progress bar."""
+    try:
+        from .viz import render_animation
+    except ImportError as exc:
+        print(f"(not rendering: {exc.name} is missing; pip install 'kinlab[jupyter]' to get pictures)")
+        return
+    path = Path(out if out else f"{rig.name or 'rig'}.gif")
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def progress(i: int, n: int) -> None:
+        if round(30 * i / n) == round(30 * (i - 1) / n) and i < n:
+            return  # redraw only when the bar grows
+        bar = "#" * round(30 * i / n)
+        print(f"\rrendering    [{bar:30s}] {i}/{n} frames", end="" if i < n else "\n", file=sys.stderr, flush=True)
+
+    for written in render_animation(rig, path, fps=fps, progress=progress):
+        print(f"wrote        {written}")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
-    print(animation_report(demo_rig(args.rig), fps=args.fps))
+    rig = demo_rig(args.rig)
+    print(animation_report(rig, fps=args.fps))
+    if not args.no_render:
+        _render(rig, args.out, args.render_fps)
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    rig = read_rig(args.rig)
+    if rig.animation.n_keys == 0:
+        raise KinlabValueError(f"{args.rig}: the rig has no keyframes to render")
+    _render(rig, args.out, args.render_fps)
     return 0
 
 
@@ -63,6 +97,29 @@ def _cmd_rigs(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_weights(args: argparse.Namespace) -> int:
+    rig = demo_rig(args.rig[5:]) if args.rig.startswith("demo:") else read_rig(args.rig)
+    if rig.vertices is None or rig.faces is None:
+        print(f"kinlab weights: error: rig {args.rig} has no triangle mesh to weight", file=sys.stderr)
+        return 1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        W = automatic_weights(rig.vertices, rig.faces, rig.skeleton, args.method)
+        if args.prune:
+            W = prune(W, args.prune)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    print(f"{args.method} weights: {W.shape[0]} vertices x {W.shape[1]} columns, {np.count_nonzero(W)} non-zero")
+    if rig.weights is not None:
+        agree = np.mean(W.argmax(axis=1) == rig.weights.argmax(axis=1))
+        diff = np.abs(W - rig.weights).mean()
+        print(f"against the rig's weights: argmax agreement {agree:.1%}, mean |difference| {diff:.4f}")
+    if args.out:
+        write_dmat(args.out, W)
+        print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kinlab", description="kinlab: character animation and kinematics for teaching."
@@ -70,15 +127,31 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kinlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("demo", help="report on a built-in rig's animation (bones, keys, tip path length)")
+    p = sub.add_parser("demo", help="report on a built-in rig's animation and render it to an animated GIF (and MP4)")
     p.add_argument("--rig", default="robot-arm", choices=sorted(demo_rigs()), help="built-in rig (default robot-arm)")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
+    p.add_argument("--out", help="animated GIF to write (default ./RIG.gif; an MP4 beside it with imageio-ffmpeg)")
+    p.add_argument("--render-fps", type=float, default=24.0, help="frames per second of the rendered animation")
+    p.add_argument("--no-render", action="store_true", help="only print the report")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("info", help="the same report for a rig file (course JSON with PLY mesh and DMAT weights)")
     p.add_argument("rig", help="path to a rig .json file")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second used to sample the animation")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("weights", help="automatic skinning weights (bone heat or envelope) for a rig's mesh")
+    p.add_argument("rig", help="path to a rig .json file, or demo:NAME for a built-in rig")
+    p.add_argument("--method", default="heat", choices=["heat", "envelope"], help="weighting method (default heat)")
+    p.add_argument("--prune", type=int, default=0, metavar="K", help="keep at most K influences per vertex")
+    p.add_argument("-o", "--out", help="write the weights to this .dmat file")
+    p.set_defaults(func=_cmd_weights)
+
+    p = sub.add_parser("render", help="render a rig file's animation offscreen to an animated GIF (and MP4)")
+    p.add_argument("rig", help="path to a rig .json file")
+    p.add_argument("--out", help="animated GIF to write (default ./RIG.gif)")
+    p.add_argument("--render-fps", type=float, default=24.0, help="frames per second of the rendered animation")
+    p.set_defaults(func=_cmd_render)
 
     p = sub.add_parser("rigs", help="list the built-in demo rigs")
     p.set_defaults(func=_cmd_rigs)
