@@ -31,8 +31,8 @@ from kinlab.grading import (
 from kinlab.grading.batch import grade_batch
 from kinlab.grading.bundle import make_autograder_zip
 from kinlab.grading.compare import compare_arrays, judge
-from kinlab.grading.grader import _reference, load_cases
-from kinlab.grading.runner import _as_array, _as_number
+from kinlab.grading.grader import _job, _reference, load_cases
+from kinlab.grading.runner import _as_array, _as_number, call_case
 from kinlab.grading.sandbox import Sandbox
 from kinlab.grading.template import make_notebook, make_template
 
@@ -69,6 +69,21 @@ def outputs(results, function):
 def test_committed_template_notebook_and_references_are_up_to_date(assignment):
     stale = stale_files(assignment)
     assert not stale, f"run `kinlab assignment build {ASSIGNMENT}`: out of date: {stale}"
+
+
+def test_stored_reference_outputs_are_what_kinlab_computes_from_the_stored_inputs(assignment):
+    """Grades use stored data; this fails if kinlab's math drifts away from what was stored."""
+    for hidden in (False, True):
+        inputs, expected = load_cases(assignment, hidden)
+        for spec in assignment.functions.values():
+            cases = [c for c in spec.cases if c.hidden == hidden]
+            job = _job(spec, assignment, cases)
+            for case in cases:
+                got = call_case(_reference(spec.name), job, inputs[case.key], _reference)
+                assert got["error"] is None, got["error"]
+                assert judge(spec, case, inputs[case.key], expected[case.key], got["outputs"], _reference) is None
+                for k, v in expected[case.key].items():
+                    np.testing.assert_allclose(got["outputs"][k], v, rtol=1e-9, atol=1e-12, err_msg=case.key)
 
 
 def test_template_replaces_solutions_keeps_hints_and_docstrings(assignment):

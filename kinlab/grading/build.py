@@ -19,7 +19,7 @@ from .runner import call_case
 from .spec import Assignment, SpecError
 from .template import make_notebook, make_template
 
-__all__ = ["build_assignment", "stale_files"]
+__all__ = ["build_assignment", "built_files", "stale_files", "stored_case_keys"]
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -35,11 +35,14 @@ def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
+def _templates(assignment: Assignment) -> dict[Path, bytes]:
+    template = make_template(assignment.solution.read_text(), str(assignment.solution))
+    return {assignment.template: template.encode(), assignment.notebook: make_notebook(template).encode()}
+
+
 def built_files(assignment: Assignment) -> dict[Path, bytes]:
     """Every generated file and its content."""
-    solution = assignment.solution.read_text()
-    template = make_template(solution, str(assignment.solution))
-    files = {assignment.template: template.encode(), assignment.notebook: make_notebook(template).encode()}
+    files = _templates(assignment)
     for hidden in (False, True):
         cases, expected = {}, {}
         for spec in assignment.functions.values():
@@ -58,9 +61,27 @@ def built_files(assignment: Assignment) -> dict[Path, bytes]:
     return files
 
 
+def stored_case_keys(path: Path) -> set[str]:
+    with np.load(path, allow_pickle=False) as npz:
+        return {k.split("::", 1)[0] for k in npz.files}
+
+
 def stale_files(assignment: Assignment) -> list[Path]:
-    """Generated files that are missing or differ from what a build would write now."""
-    return [p for p, data in built_files(assignment).items() if not p.exists() or p.read_bytes() != data]
+    """Generated files that are missing or out of date.
+
+    The template and notebook must match the solution; the case files must hold exactly the
+    cases of ``assignment.toml``.  Their values are fixed data: they change only when an
+    instructor runs ``kinlab assignment build`` (so a change in kinlab's demo rigs or math
+    never changes grades silently).
+    """
+    stale = [p for p, data in _templates(assignment).items() if not p.exists() or p.read_bytes() != data]
+    for hidden in (False, True):
+        keys = {c.key for f in assignment.functions.values() for c in f.cases if c.hidden == hidden}
+        for what in ("cases", "expected"):
+            path = assignment.data_path(hidden, what)
+            if keys and (not path.exists() or stored_case_keys(path) != keys):
+                stale.append(path)
+    return stale
 
 
 def build_assignment(assignment: Assignment) -> list[Path]:

@@ -103,6 +103,12 @@ def grade_submission(
     inputs = {k: v for d in data for k, v in d[0].items()}
     expected = {k: v for d in data for k, v in d[1].items()}
     functions = [f for f in assignment.functions.values() if only is None or f.name in only]
+    missing = [c.key for f in functions for c in f.cases if c.key not in inputs and (hidden or not c.hidden)]
+    if missing:
+        raise GraderError(
+            f"cases {missing[:5]} are in assignment.toml but not in the stored cases; "
+            f"run `kinlab assignment build {assignment.root}`"
+        )
     header: list[str] = [f"{assignment.title}: kinlab {__version__} autograder"]
     try:
         submission = read_submission(submission_path, (assignment.template.name, assignment.notebook.name))
@@ -123,7 +129,7 @@ def grade_submission(
         import_failure: ChildResult | None = None
         import_errors: list[str] = []
         for spec in functions:
-            cases = [c for c in spec.cases if c.key in inputs and (hidden or not c.hidden)]
+            cases = [c for c in spec.cases if hidden or not c.hidden]
             if import_failure is None:
                 if log:
                     log(f"  {spec.name} ...")
