@@ -54,7 +54,7 @@ __all__ = ["ChildResult", "Limits", "Sandbox", "SandboxError"]
 
 SANDBOX_USER = "nobody"
 PRELOAD = [
-    "numpy", "numpy.linalg", "numpy.random", "scipy.sparse", "kinlab", "kinlab.grading.runner",
+    "numpy", "numpy.linalg", "numpy.random", "scipy.sparse", "kinlab", "kinlab.viz", "kinlab.grading.runner",
     "math", "cmath", "copy", "functools", "itertools", "collections", "json", "random", "typing",
     "dataclasses", "warnings", "numbers", "time", "fractions", "decimal", "statistics", "operator",
 ]  # fmt: skip
