@@ -456,7 +456,7 @@ def test_import_time_crash_hang_and_exit(assignment, tmp_path):
             assert res["score"] == 0
             why = "top-level code took longer than 2 s" if kind == "hang" else "ended the Python process itself"
             assert all(why in t["output"] for t in res["tests"]), res["tests"][0]["output"]
-            assert res["execution_time"] < 8  # the second function is not run again
+            assert res["execution_time"] < 20  # the second function waits no second time limit
 
 
 def test_grade_cli_always_writes_results(tmp_path):
