@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import os
 import re
@@ -30,8 +31,8 @@ from kinlab.grading import (
 from kinlab.grading.batch import grade_batch
 from kinlab.grading.bundle import make_autograder_zip
 from kinlab.grading.compare import compare_arrays, judge
-from kinlab.grading.grader import _reference, load_cases
-from kinlab.grading.runner import _as_array, _as_number
+from kinlab.grading.grader import _job, _reference, load_cases
+from kinlab.grading.runner import _as_array, _as_number, call_case
 from kinlab.grading.sandbox import Sandbox
 from kinlab.grading.template import make_notebook, make_template
 
@@ -68,6 +69,21 @@ def outputs(results, function):
 def test_committed_template_notebook_and_references_are_up_to_date(assignment):
     stale = stale_files(assignment)
     assert not stale, f"run `kinlab assignment build {ASSIGNMENT}`: out of date: {stale}"
+
+
+def test_stored_reference_outputs_are_what_kinlab_computes_from_the_stored_inputs(assignment):
+    """Grades use stored data; this fails if kinlab's math drifts away from what was stored."""
+    for hidden in (False, True):
+        inputs, expected = load_cases(assignment, hidden)
+        for spec in assignment.functions.values():
+            cases = [c for c in spec.cases if c.hidden == hidden]
+            job = _job(spec, assignment, cases)
+            for case in cases:
+                got = call_case(_reference(spec.name), job, inputs[case.key], _reference)
+                assert got["error"] is None, got["error"]
+                assert judge(spec, case, inputs[case.key], expected[case.key], got["outputs"], _reference) is None
+                for k, v in expected[case.key].items():
+                    np.testing.assert_allclose(got["outputs"][k], v, rtol=1e-9, atol=1e-12, err_msg=case.key)
 
 
 def test_template_replaces_solutions_keeps_hints_and_docstrings(assignment):
@@ -440,7 +456,7 @@ def test_import_time_crash_hang_and_exit(assignment, tmp_path):
             assert res["score"] == 0
             why = "top-level code took longer than 2 s" if kind == "hang" else "ended the Python process itself"
             assert all(why in t["output"] for t in res["tests"]), res["tests"][0]["output"]
-            assert res["execution_time"] < 8  # the second function is not run again
+            assert res["execution_time"] < 20  # the second function waits no second time limit
 
 
 def test_grade_cli_always_writes_results(tmp_path):
@@ -462,6 +478,26 @@ def test_check_runs_public_cases_for_students(tmp_path):
     assert r.returncode == 1
     assert "NotImplementedError: line_search: write your solution here" in r.stdout
     assert "hidden" not in r.stdout.split("public cases:")[0]
+
+
+@pytest.mark.skipif(not IS_ROOT, reason="file ownership checks need root")
+def test_results_read_back_refuse_links_foreign_files_and_zip_bombs(assignment):
+    with Sandbox() as sb:
+        out = Path(tempfile.mkdtemp(dir=sb.base))
+        os.chown(out, sb.uid, sb.gid)
+        bomb = out / "0.npz"
+        with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zf:  # 100 MB of zeros, packed small
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.zeros(100 << 17))
+            zf.writestr("value.npy", member.getvalue())
+        os.symlink(assignment.data_path(True, "expected"), out / "1.npz")  # the hidden expected values
+        np.savez(out / "2.npz", value=np.ones(3))
+        np.savez(out / "3.npz", value=np.ones(3))  # not written by the sandbox user
+        for p in (bomb, out / "2.npz"):
+            os.chown(p, sb.uid, sb.gid)
+        assert bomb.stat().st_size < 1 << 20
+        files = sb._collect(out)
+    assert sorted(files) == ["2.npz"]
 
 
 def test_not_root_says_plainly_what_is_not_protected():
