@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array, as_index_array
+from .errors import ShapeError
 from .skeleton import Skeleton
 
 __all__ = ["forward_kinematics", "tails", "tips", "transformed_tips"]
@@ -25,7 +26,7 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     n = skeleton.n_bones
     a = skeleton.xzx if xzx is None else as_array(xzx, "xzx", ("...", n, 3))
     if a.ndim > 3:
-        raise ValueError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
+        raise ShapeError(f"xzx: expected shape ({n}, 3) or (P, {n}, 3), got {a.shape}")
     if n == 0:
         return np.zeros(a.shape[:-1] + (4, 4))
     plan = _plan(skeleton)

@@ -105,3 +105,9 @@ def test_both_composition_schedules_match_recursion(skel):
             np.testing.assert_allclose(kl.forward_kinematics(skel.at(poses[1])), ref[1], atol=1e-10)
     finally:
         _Plan.STEP_COST = default
+
+
+def test_too_many_pose_axes():
+    s = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    with pytest.raises(kl.ShapeError, match=r"expected shape \(2, 3\) or \(P, 2, 3\)"):
+        kl.forward_kinematics(s, np.zeros((2, 2, 2, 3)))
