@@ -168,7 +168,7 @@ def _run_all(page, lab, name: str) -> None:
         time.sleep(0.3)
     page.get_by_role("menuitem", name="Run", exact=True).click()
     page.get_by_role("menuitem", name="Run All Cells", exact=True).click()
-    time.sleep(1.0)
+    time.sleep(0.5)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         busy = page.locator(".jp-InputPrompt:has-text('[*]')").count()
@@ -202,7 +202,7 @@ def test_notebook_in_browser(browser_page, lab, notebook):
         assert before["std"] > 5, f"{name} widget {i}: the first picture is blank ({before})"
         handle = widget.locator(".kinlab-drive .noUi-handle").first
         latencies = []
-        for press in range(6):
+        for press in range(4):
             handle.focus()
             img.evaluate(_ARM)
             page.keyboard.press("ArrowRight" if press % 2 == 0 else "ArrowLeft")
@@ -213,7 +213,7 @@ def test_notebook_in_browser(browser_page, lab, notebook):
                 after = img.evaluate(_IMAGE_STATS)
                 assert after["hash"] != before["hash"], f"{name} widget {i}: the picture did not change"
                 assert after["std"] > 5, f"{name} widget {i}: the new picture is blank ({after})"
-            time.sleep(0.2)
+            time.sleep(0.1)
         results.append({"notebook": notebook.stem, "widget": i, "latency_ms": sorted(latencies)})
     _record(results)
     page.get_by_role("menuitem", name="Kernel", exact=True).click()

@@ -1,6 +1,6 @@
 """The course notebooks run top to bottom and their numeric cells still print what is committed.
 
-Each notebook runs under nbval in a subprocess (`--nbval-lax`: only cells marked
+All notebooks run under nbval in one subprocess (`--nbval-lax`: only cells marked
 ``# NBVAL_CHECK_OUTPUT`` are compared; pictures and widgets are not), with kinlab importable from
 this source tree whether or not it is installed.
 """
@@ -26,12 +26,12 @@ def test_every_notebook_is_here():
     assert [n[:2] for n in names] == ["00", "01", "02", "03", "04", "05"], names
 
 
-@pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs_and_checked_outputs_match(notebook, tmp_path):
+def test_notebooks_run_and_checked_outputs_match(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
     r = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--nbval-lax", "--nbval-current-env",
-         "--nbval-cell-timeout=120", "-o", "addopts=", "--rootdir", str(tmp_path), str(notebook)],
-        cwd=notebook.parent, env=env, capture_output=True, text=True, timeout=300,
+         "--nbval-cell-timeout=120", "-o", "addopts=", "--rootdir", str(tmp_path), *map(str, NOTEBOOKS)],
+        cwd=ROOT / "notebooks", env=env, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
-    assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:]
+    failed = sorted({line.split("::")[0].split("/")[-1] for line in r.stdout.splitlines() if line.startswith("FAILED")})
+    assert r.returncode == 0, f"failing notebooks: {failed}\n" + r.stdout[-6000:] + r.stderr[-2000:]
