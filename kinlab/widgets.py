@@ -422,8 +422,9 @@ class IKWidget(_RigView):
     """Drag goals and watch IK pose the rig.
 
     One goal per end effector (bones ``bones``, default ``rig.ik_bones``), moved with x/y/z
-    sliders; the rig is re-solved from its current pose after every move.  The solver is either
-    the textbook projected gradient descent (SPEC; ``iterations`` steps) or :func:`solve_ik`.
+    sliders; the rig is re-solved from its current pose after every move.  The solver is
+    :func:`solve_ik` (default: fast enough to follow a drag) or the textbook projected gradient
+    descent (SPEC; ``iterations`` steps).
     "replay" animates the last solve's iterations; the plot shows its energy per iteration.
     """
 
@@ -449,7 +450,7 @@ class IKWidget(_RigView):
         ]  # fmt: skip
         self.xyz[0].add_class("kinlab-drive")
         self.solver = W.ToggleButtons(
-            options=[("gradient descent", "pgd"), ("solve_ik", "solve_ik")], value="pgd", description="solver"
+            options=[("solve_ik", "solve_ik"), ("gradient descent", "pgd")], value="solve_ik", description="solver"
         )
         self.iterations = W.IntSlider(description="iterations", min=1, max=500, value=50)
         self.replay = W.Button(description="replay iterations", icon="play")

@@ -222,7 +222,7 @@ def test_ik_widget_reaches_a_moved_goal(arm):
     w = kl.IKWidget(arm, size=(160, 120))
     try:
         assert w.wait()
-        w.solver.value = "solve_ik"
+        assert w.solver.value == "solve_ik"
         w.xyz[1].value = w.xyz[1].value - 0.3  # the hand starts straight up, at full reach
         w.xyz[0].value = w.xyz[0].value + 0.25
         assert w.wait()
@@ -230,6 +230,10 @@ def test_ik_widget_reaches_a_moved_goal(arm):
         np.testing.assert_allclose(reached, w.goals, atol=1e-4)
         assert (w.pose >= arm.skeleton.xzx_min).all() and (w.pose <= arm.skeleton.xzx_max).all()
         assert len(w._history) > 1 and "iterations" in w.counter.value
+        w.solver.value = "pgd"
+        w.iterations.value = 3
+        w.xyz[2].value = w.xyz[2].value + 0.05
+        assert w.wait() and w.counter.value.startswith("3 iterations")
     finally:
         w.close()
 
