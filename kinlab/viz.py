@@ -482,10 +482,15 @@ class Scene:
             reach = tips(self.skel, T=T).reshape(-1, 3)
             radius = max(radius, np.linalg.norm(reach - center, axis=1).max())
         cam = self.plotter.camera
+        w, h = self.plotter.window_size
+        view_angle = 30.0
+        # the bounding sphere must fit the narrower of the two fields of view
+        half = np.arctan(np.tan(np.radians(view_angle / 2)) * min(1.0, w / h))
+        direction = np.array([0.55, 0.35, 1.0]) / np.linalg.norm([0.55, 0.35, 1.0])
         cam.focal_point = center
-        cam.position = center + 3.4 * radius * np.array([0.55, 0.35, 1.0]) / np.linalg.norm([0.55, 0.35, 1.0])
+        cam.position = center + 1.1 * radius / np.sin(half) * direction
         cam.up = (0, 1, 0)
-        cam.view_angle = 30.0
+        cam.view_angle = view_angle
         self.plotter.renderer.ResetCameraClippingRange()
 
     # -- output ------------------------------------------------------------------------------

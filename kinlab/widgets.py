@@ -293,8 +293,9 @@ class TimelineWidget(_RigView):
         self.fps = fps
         end = max(anim.end, anim.start + 1.0)
         self.time = W.FloatSlider(
-            description="t (s)", min=anim.start, max=end, step=1 / fps, readout_format=".2f", continuous_update=True
-        )
+            description="t (s)", min=anim.start, max=end, step=1 / fps, readout_format=".2f",
+            continuous_update=True, layout=W.Layout(width="480px"),
+        )  # fmt: skip
         self.time.add_class("kinlab-drive")
         self.play = W.Play(min=0, max=round((end - anim.start) * fps), interval=round(1000 / fps), repeat=True)
         self.play.observe(lambda ch: setattr(self.time, "value", anim.start + ch["new"] / fps), "value")
@@ -335,8 +336,7 @@ class TimelineWidget(_RigView):
         )
         self.children = [
             W.HBox([self.image, W.VBox([self.plot, keys])]),
-            transport,
-            W.HBox([self.interpolation]),
+            W.HBox([*transport.children, self.interpolation]),
             self._tcb_box,
             self.status,
         ]
@@ -555,12 +555,13 @@ class WeightsWidget(_RigView):
         self.source.observe(lambda _: self._on_source(), "value")
         self.twist.observe(lambda _: self._post(xzx=self.pose()), "value")
         self._on_bone()
-        labels = W.HBox([W.HTML("<b>linear blend (LBS)</b>"), W.HTML("<b>dual quaternion (DQS)</b>")])
-        labels.layout.justify_content = "space-around"
+        captioned = [
+            W.VBox([W.HTML(f"<b>{text}</b>"), image])
+            for text, image in (("linear blend (LBS)", self.lbs_image), ("dual quaternion (DQS)", self.dqs_image))
+        ]
         self.children = [
             W.HBox([self.image, W.VBox([self.bone, self.source, self.twist])]),
-            labels,
-            W.HBox([self.lbs_image, self.dqs_image]),
+            W.HBox(captioned),
             self.status,
         ]
 

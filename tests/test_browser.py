@@ -215,6 +215,8 @@ def test_notebook_in_browser(browser_page, lab, notebook):
                 assert after["std"] > 5, f"{name} widget {i}: the new picture is blank ({after})"
             time.sleep(0.1)
         results.append({"notebook": notebook.stem, "widget": i, "latency_ms": sorted(latencies)})
+        if os.environ.get("KINLAB_BROWSER_SHOTS"):
+            widget.screenshot(path=os.path.join(os.environ["KINLAB_BROWSER_SHOTS"], f"{notebook.stem}-widget{i}.png"))
     _record(results)
     page.get_by_role("menuitem", name="Kernel", exact=True).click()
     page.get_by_role("menuitem", name="Shut Down Kernel", exact=True).click()
