@@ -314,7 +314,11 @@ class Scene:
         self.update(
             T=T, coloring=coloring, bone=bone, method=method, animation=rig.animation if len(self._paths) else None
         )
-        self._frame_camera()
+        anim = rig.animation
+        if len(self._paths) and anim is not None and anim.n_keys:  # the whole animation's reach
+            self.frame(anim.sample(np.linspace(anim.start, anim.end, 24)))
+        else:
+            self.frame()
         if cell_owned:
             own_by_cell(self)
 
@@ -469,18 +473,29 @@ class Scene:
         win.AddRenderer(top)
         self._top = top
 
-    def _frame_camera(self) -> None:
+    def _clip(self) -> None:
+        """Near/far planes around everything drawn: both layers share one camera, so the range
+        must come from the bounds of both (each layer's own reset would clip the other)."""
+        b = np.array([r.ComputeVisiblePropBounds() for r in (self.plotter.renderer, self._top)])
+        valid = b[:, 0] <= b[:, 1]
+        if valid.any():
+            b = b[valid]
+            self.plotter.renderer.ResetCameraClippingRange(
+                b[:, 0].min(), b[:, 1].max(), b[:, 2].min(), b[:, 3].max(), b[:, 4].min(), b[:, 5].max()
+            )
+
+    def frame(self, poses: ArrayLike | None = None) -> None:
+        """Aim the camera at what is drawn and at the bones in ``poses`` ((P, n, 3) degrees).
+
+        By default a Scene frames its first pose, and the whole animation when it draws paths.
+        """
         pts = [d.points for name, d in self.data.items() if name in ("mesh", "bones", "paths") and d.n_points]
+        if poses is not None:
+            T = forward_kinematics(self.skel, as_array(poses, "poses", (None, self.skel.n_bones, 3)))
+            pts += [tips(self.skel, T=T).reshape(-1, 3), tails(self.skel, T=T).reshape(-1, 3)]
         P = np.vstack(pts) if pts else np.zeros((1, 3))
         center = 0.5 * (P.min(0) + P.max(0))
         radius = max(np.linalg.norm(P - center, axis=1).max(), 1e-3)
-        if len(self._paths) and self.rig.animation is not None and self.rig.animation.n_keys:
-            # frame the whole animation's reach, not only the first pose
-            T = forward_kinematics(
-                self.skel, self.rig.animation.sample(np.linspace(self.rig.animation.start, self.rig.animation.end, 24))
-            )
-            reach = tips(self.skel, T=T).reshape(-1, 3)
-            radius = max(radius, np.linalg.norm(reach - center, axis=1).max())
         cam = self.plotter.camera
         w, h = self.plotter.window_size
         view_angle = 30.0
@@ -491,7 +506,6 @@ class Scene:
         cam.position = center + 1.1 * radius / np.sin(half) * direction
         cam.up = (0, 1, 0)
         cam.view_angle = view_angle
-        self.plotter.renderer.ResetCameraClippingRange()
 
     # -- output ------------------------------------------------------------------------------
 
@@ -501,8 +515,7 @@ class Scene:
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         win = self.plotter.ren_win
-        self.plotter.renderer.ResetCameraClippingRange()
-        self._top.ResetCameraClippingRange()
+        self._clip()
         win.Render()
         w, h = win.GetSize()
         win.GetPixelData(0, 0, w - 1, h - 1, 0, self._pixels, 0)  # back buffer, bottom row first
