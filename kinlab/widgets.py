@@ -65,7 +65,8 @@ class RenderThread:
 
         Posts that arrive while a frame is being drawn are merged, newest value per key.  A
         ``compute`` entry is a function run on the render thread before drawing whose returned
-        dict joins the state: slow work (an IK solve) is coalesced like the frames it feeds.
+        dict joins the state: slow work (an IK solve) is coalesced like the frames it feeds.  An
+        ``after`` entry runs once the picture is sent (secondary views, such as plots).
         """
         with self._cond:
             self._pending.update(state)
@@ -129,13 +130,15 @@ class RenderThread:
                 self._cond.notify_all()
 
     def _draw(self, state: dict[str, Any], posted: float) -> None:
-        compute = state.pop("compute", None)
+        compute, after = state.pop("compute", None), state.pop("after", None)
         if compute is not None:
             state.update(compute())
         self.scene.update(**state)
         self._on_frame(self.scene.encode(self._fmt))
         self.frames += 1
         self.latencies.append(time.perf_counter() - posted)
+        if after is not None:
+            after()
 
     def _report(self, exc: Exception) -> None:
         if self._on_error is not None:
@@ -266,8 +269,9 @@ def _figure_png(draw: Callable[[Any], None], size: tuple[float, float] = (5.2, 2
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, dpi=90, layout="constrained")
+    fig = Figure(figsize=size, dpi=90)
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.16, right=0.97, bottom=0.2, top=0.88)  # fixed: layout engines cost ~10x
     draw(fig.add_subplot())
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -479,7 +483,7 @@ class IKWidget(_RigView):
             return
         self.goals[self.goal.value, i] = value
         goals = self.goals.copy()
-        self.renderer.post(goals=goals, compute=lambda: {"xzx": self.solve(goals)})
+        self.renderer.post(goals=goals, compute=lambda: {"xzx": self.solve(goals)}, after=self._draw_plot)
 
     def solve(self, goals: np.ndarray) -> np.ndarray:
         """Solve for ``goals`` ((k, 3)) from the current pose with the chosen solver; returns the pose."""
@@ -502,7 +506,6 @@ class IKWidget(_RigView):
         self.pose, self._history = pose, history
         energy = history[-1][1] if len(history) > 1 else float("nan")
         self.counter.value = f"{len(history) - 1} iterations, E = {energy:.3g}"
-        self._draw_plot()
         return pose
 
     def _replay(self) -> None:
@@ -516,10 +519,10 @@ class IKWidget(_RigView):
         energy = np.array([e for _, e in self._history[1:]], float)
 
         def draw(ax: Any) -> None:
-            if energy.size:
-                ax.semilogy(np.arange(1, energy.size + 1), np.maximum(energy, 1e-16), ".-")
+            if energy.size:  # log10 on a linear axis: log-axis tick labels (mathtext) are ~3x slower
+                ax.plot(np.arange(1, energy.size + 1), np.log10(np.maximum(energy, 1e-16)), ".-")
             ax.set_xlabel("iteration")
-            ax.set_ylabel("E(a)")
+            ax.set_ylabel("log10 E(a)")
             ax.grid(alpha=0.3)
 
         self.plot.value = _figure_png(draw, size=(4.2, 2.4))

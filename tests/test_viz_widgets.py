@@ -251,3 +251,23 @@ def test_weights_widget_views_and_sources():
     finally:
         w.close()
     assert not any(r.alive for _, r in w._views)
+
+
+def test_cli_demo_and_render_write_animated_gifs(tmp_path, capsys):
+    import imageio.v3 as iio
+
+    from kinlab.cli import main
+
+    gif = tmp_path / "arm.gif"
+    assert main(["demo", "--out", str(gif), "--render-fps", "4"]) == 0
+    out = capsys.readouterr()
+    assert "tip path     hand:" in out.out and f"wrote        {gif}" in out.out and "17/17 frames" in out.err
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[0] == 17 and frames.std() > 5
+    assert np.abs(frames[0].astype(int) - frames[8]).sum() > 0  # it moves
+    kl.write_rig(kl.demo_rig("finger"), tmp_path / "finger.json")
+    assert main(["render", str(tmp_path / "finger.json"), "--out", str(tmp_path / "f.gif"), "--render-fps", "2"]) == 0
+    assert iio.imread(tmp_path / "f.gif", index=None).shape[0] == 6
+    kl.write_rig(kl.Rig(kl.demo_rig("finger").skeleton, name="still"), tmp_path / "still.json")
+    assert main(["render", str(tmp_path / "still.json")]) == 1
+    assert "no keyframes" in capsys.readouterr().err
