@@ -8,10 +8,10 @@ Minimises, over poses inside the joint limits,
 axis by axis; an optional pull towards the start pose ``a₀``, in radians).  Each iteration
 solves the damped Gauss–Newton system on the joints free to move (a joint at a limit and pushed
 outwards is held), caps the largest joint turn, clamps the step to the limits and keeps it when
-the energy drops (Nielsen's damping update).  A solve that stalls short of its targets (a local
-minimum, or a target out of reach) is retried from a few fixed pseudo-random poses and keeps the
-best.  :func:`solve_ik_batch` runs the same iteration on many problems at once, vectorised over
-the batch; problems drop out of the arrays as they finish.
+the energy drops (then the damping shrinks; otherwise it grows, ever faster).  A solve that
+stalls short of its targets (a local minimum, or a target out of reach) is retried from a few
+fixed pseudo-random poses and keeps the best.  :func:`solve_ik_batch` runs the same iteration on
+many problems at once, vectorised over the batch; problems drop out of the arrays as they finish.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ Callback = Callable[[int, np.ndarray, "float | np.ndarray"], object]
 _TAU = 1.0  # first damping, relative to the largest diagonal entry of JᵀJ
 _MAX_TURN = 0.35  # radians: a step is scaled down so that no joint turns more than this
 _FTOL = 1e-10  # stalled: an accepted step lowered E by less than this fraction of E
+_DOWN = 0.3  # damping factor after an accepted step
 _MU_MAX = 1e30  # stalled: the damping grew so large that no step lowers E
 _REACHED, _STATIONARY, _MAX_ITERS = 0, 1, 2
 _REASONS = np.array(["reached", "stationary", "max_iters"])
@@ -137,7 +138,8 @@ def solve_ik_batch(
     """:func:`solve_ik` for B problems on one skeleton at once, vectorised over the batch.
 
     targets       (B, k, 3) target tips per problem
-    orientations  (k, 3) / (k, 3, 3) shared, or (B, k, 3) / (B, k, 3, 3) one per problem
+    orientations  (k, 3) / (k, 3, 3) shared, or (B, k, 3) / (B, k, 3, 3) one per problem (the
+                  per-problem reading wins when both fit, i.e. a (3, 3, 3) array with B = k = 3)
     a0            (n, 3) shared start pose or (B, n, 3) one per problem; default the skeleton's pose
     callback      ``callback(iteration, angles (B, n, 3), energy (B,))``
     returns       :class:`IKResult` with a leading B axis on every field (``reason`` a (B,) str array)
@@ -197,8 +199,10 @@ class _Problem:
                 raise ShapeError(f"targets: expected shape ({k}, 3) (one per bone in {bones.tolist()}), got {x.shape}")
             x = x.reshape(1, k, 3)
         B = x.shape[0]
-        w = np.ones(k) if weights is None else as_array(weights, "weights", (k,))
-        _nonneg(w, "weights")
+        w = np.ones(k)
+        if weights is not None:
+            w = as_array(weights, "weights", (k,))
+            _nonneg(w, "weights")
 
         items = [(_tip_items(skeleton, bones), w, x)]  # (local (k, 4), weights (k,), targets (B, k, 3))
         self.orientation = None
@@ -233,10 +237,16 @@ class _Problem:
                 for axis in range(3):
                     items.append((np.eye(4)[[axis] * k], v, o[..., :, axis]))
                 self.orientation = ("rotation", o)
-        item_bone = np.concatenate([bones] * len(items))
-        self.sqrt_w = np.sqrt(np.concatenate([it[1] for it in items]))
-        self.target = np.concatenate([np.broadcast_to(it[2], (B, k, 3)) for it in items], axis=1)
-        self.checked = self.sqrt_w > 0  # the items that must be within tol for "reached"
+        if len(items) == 1:  # positions only (the common case: skip the concatenations)
+            item_bone, local, self.sqrt_w, self.target = bones, items[0][0], np.sqrt(w), x
+        else:
+            item_bone = np.concatenate([bones] * len(items))
+            local = np.concatenate([it[0] for it in items])
+            self.sqrt_w = np.sqrt(np.concatenate([it[1] for it in items]))
+            self.target = np.concatenate([np.broadcast_to(it[2], (B, k, 3)) for it in items], axis=1)
+        checked = self.sqrt_w > 0  # the items that must be within tol for "reached"
+        self.checked = None if checked.all() else checked
+        self.weighted = bool((self.sqrt_w != 1).any())
 
         if a0 is None:
             start = skeleton.xzx.reshape(1, 3 * n)
@@ -251,16 +261,15 @@ class _Problem:
                 raise ShapeError(f"a0: expected shape {want}, got {a.shape}")
         lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
         st = _structure(skeleton)
-        q_lo, q_hi = st.theta(lo), st.theta(hi)
-        free_q = np.flatnonzero(q_lo < q_hi)
-        self.chain = _Chain(skeleton, item_bone, np.concatenate([it[0] for it in items]), free_q, self.sqrt_w)
+        free_q = st.free_q
+        self.chain = _Chain(skeleton, item_bone, local, free_q, self.sqrt_w if self.weighted else None)
         theta0 = np.broadcast_to(st.theta(np.clip(start, lo, hi)), (B, 3 * n))
         self.limits = skeleton.xzx_min, skeleton.xzx_max
         self.all_free = free_q.size == 3 * n
         self.free_q = free_q
         self.pinned = theta0[:1].copy()  # pinned joints keep these angles (lo == hi there)
         self.x0 = np.ascontiguousarray(theta0[:, free_q])
-        self.lo, self.hi = q_lo[free_q], q_hi[free_q]
+        self.lo, self.hi = st.q_lo[free_q], st.q_hi[free_q]
         self.bones, self.n, self.k, self.B = bones, n, k, B
 
     def theta(self, x: np.ndarray) -> np.ndarray:
@@ -307,8 +316,7 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
     dual = m3 < nf  # solve the smaller of the (3m)² and nf² systems
     eye = np.eye(min(m3, nf))
     tol2 = tol * tol
-    weighted = not (sw == 1).all()
-    checked = None if prob.checked.all() else prob.checked
+    weighted, checked = prob.weighted, prob.checked
 
     def evaluate(x, target):
         F = chain.frames(prob.theta(x))
@@ -387,24 +395,24 @@ def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float,
         else:
             delta = -(Jt @ np.linalg.solve(M, r[..., None]))[..., 0]
         big = np.abs(delta).max(axis=1)
-        delta *= np.minimum(1.0, _MAX_TURN / np.maximum(big, 1e-300))[:, None]
+        cap = big > _MAX_TURN
+        if cap.any():
+            delta[cap] *= (_MAX_TURN / big[cap])[:, None]
         x_try = np.minimum(np.maximum(x + delta, lo), hi)
-        step = x_try - x
-        Js = (step[:, None, :] @ Jt)[:, 0]
-        pred = -2 * np.einsum("if,if->i", g, step) - np.einsum("im,im->i", Js, Js)
-        if lam:
-            pred -= lam * np.einsum("if,if->i", step, step)
         trial = evaluate(x_try, target)
         E2 = trial[4]
         accept = E2 < E
-        rho = (E - E2) / np.where(pred > 0, pred, np.inf)
-        mu = np.where(accept, mu * np.maximum(1 / 3, 1 - (2 * rho - 1) ** 3), mu * nu)
+        # Less damping after a success (Gauss-Newton near a solution), ever more after failures.
+        mu = mu * np.where(accept, _DOWN, nu)
         nu = np.where(accept, 2.0, 2 * nu)
         stalled = (accept & (E - E2 <= _FTOL * E)) | (big == 0) | (mu > _MU_MAX)
         if accept.all():
             state, lin = trial, None
         elif accept.any():
-            state = [_where(accept, t, s) for t, s in zip(trial, state, strict=True)]
+            back = ~accept  # usually few: copy their old rows into the trial arrays
+            for t, s in zip(trial, state, strict=True):
+                t[back] = s[back]
+            state = trial
             lin = None
         if report is not None:
             out_x[run], out_E[run] = state[0], state[4]
@@ -439,8 +447,3 @@ def _result(prob: _Problem, x, pts, energy, iterations, why) -> IKResult:
         converged=why != _MAX_ITERS,
         reason=_REASONS[why],
     )
-
-
-def _where(mask: np.ndarray, new: np.ndarray, old: np.ndarray) -> np.ndarray:
-    """Per problem (first axis): ``new`` where ``mask``, else ``old``."""
-    return np.where(mask.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)

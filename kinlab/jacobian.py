@@ -40,8 +40,11 @@ def _rotation_parts(axis: int) -> np.ndarray:
 
 
 _PARTS = np.stack([_rotation_parts(0), _rotation_parts(2)])  # about x, about z
-_SKEW = np.array([[[0, 0, 0], [0, 0, -1], [0, 1, 0]], [[0, -1, 0], [1, 0, 0], [0, 0, 0]]], float)  # e_x×, e_z×
-_BATCH_LEVELS = 16  # from this many poses on, compose level by level (less work, more numpy calls)
+# Cross matrix [w]× as a gather from a 4x4 frame whose column ``axis`` holds w (entry 12, the
+# frame's bottom-left, is always 0) and a sign pattern: [w]× = frame.flat[_CROSS[axis]] * _CROSS_SIGN.
+_CROSS = np.array([[[12, 8 + a, 4 + a], [8 + a, 12, a], [4 + a, a, 12]] for a in range(3)])
+_CROSS_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
+_BATCH_LEVELS = 48  # from this many poses on, compose level by level (fewer flops, more numpy calls)
 
 
 class _Structure:
@@ -73,12 +76,23 @@ class _Structure:
         parts = _PARTS[self.z_axis.astype(int)]  # (3n, 3, 4, 4)
         parts[first] = offset[self.bone_of_q[first]][:, None] @ parts[first]
         self.A0, self.A1, self.A2 = (np.ascontiguousarray(parts[:, i]) for i in range(3))
-        self.jumps, self.levels = _schedules(vparent)
+        self.jumps, levels = _schedules(vparent)
+        # Level by level, a joint's frame is its base (the parent's frame, times the rest offset
+        # for a bone's first joint) with two columns turned: j, k = 1, 2 about x and 0, 1 about z.
+        self.levels = []
+        for live, anc in levels:
+            q = np.arange(3 * n)[live]
+            j, k = (0, 1) if self.z_axis[q].all() else (1, 2)
+            off = offset[self.bone_of_q[q]] if first[q].all() else None
+            self.levels.append((live, anc, j, k, off))
         below = np.eye(n)  # below[k, j] = 1 when j is k or an ancestor of k
         for i in order.tolist():
             if parent[i] >= 0:
                 below[i] += below[parent[i]]
         self.below = below
+        # Joint limits in the same order, radians; joints with equal limits are pinned.
+        self.q_lo, self.q_hi = (self.theta(lim.ravel()) for lim in (skeleton.xzx_min, skeleton.xzx_max))
+        self.free_q = np.flatnonzero(self.q_lo < self.q_hi)
 
     def theta(self, a: np.ndarray) -> np.ndarray:
         """Stacked poses (..., 3n) in degrees -> virtual-joint angles (..., 3n) in radians."""
@@ -96,7 +110,8 @@ def _structure(skeleton: Skeleton) -> _Structure:
     """The skeleton's :class:`_Structure`, cached while the skeleton (or a copy) is in use.
 
     Keyed on the ``parent`` array: the Skeleton constructor makes it afresh, it is read-only, and
-    copies share it (with ``rest_T`` and the lengths), so equal keys mean an equal structure.
+    copies share it (with ``rest_T``, the lengths and the limits), so equal keys mean an equal
+    structure.
     """
     key = id(skeleton.parent)
     hit = _STRUCTURES.get(key)
@@ -113,7 +128,8 @@ class _Chain:
     """A skeleton and a set of end-effector items, prepared once for many fast evaluations.
 
     Works on ``theta``: the pose as virtual-joint angles in radians, ``(..., 3n)`` in the order of
-    :class:`_Structure` (see :meth:`theta`).  No input checks: callers validate at their boundary.
+    :class:`_Structure` (see :meth:`_Structure.theta`).  No input checks: callers validate at their
+    boundary.
 
     items    (m,) bones and (m, 4) homogeneous canonical points (w = 1, e.g. tips) or
              directions (w = 0, e.g. the bone's x-axis) whose posed values are differentiated
@@ -132,7 +148,8 @@ class _Chain:
         st = self.structure = _structure(skeleton)
         col_q = st.q_of_angle if col_q is None else col_q
         self.col_q = col_q
-        self.col_skew = _SKEW[st.z_axis[col_q].astype(int)]
+        self.col_cross = 16 * col_q[:, None, None] + _CROSS[np.where(st.z_axis[col_q], 2, 0)]  # (nc, 3, 3)
+        self.col_tail = 16 * col_q[:, None, None] + np.array([3, 7, 11])  # (nc, 1, 3): frame translations
         self.item_q = 3 * st.pos[bones] + 2
         self.local = local[:, :, None]
         self.lever_w = None if (local[:, 3] == 1).all() else local[:, 3, None]
@@ -148,10 +165,29 @@ class _Chain:
         level (depth matmuls, less arithmetic) for batches.
         """
         st = self.structure
+        if theta.ndim > 1 and theta.shape[0] >= _BATCH_LEVELS:
+            return self._frames_by_level(theta)
         F = st.A0 + np.cos(theta)[..., None, None] * st.A1 + np.sin(theta)[..., None, None] * st.A2
-        rounds = st.levels if theta.ndim > 1 and theta.shape[0] >= _BATCH_LEVELS else st.jumps
-        for live, anc in rounds:
+        for live, anc in st.jumps:
             F[..., live, :, :] = F[..., anc, :, :] @ F[..., live, :, :]
+        return F
+
+    def _frames_by_level(self, theta: np.ndarray) -> np.ndarray:
+        """:meth:`frames` for a batch (A, 3n): one round per depth, turning two columns per joint."""
+        st = self.structure
+        c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
+        F = np.zeros(theta.shape + (4, 4))
+        F[..., 3, 3] = 1.0
+        for live, anc, j, k, off in st.levels:
+            if anc is None:
+                base = np.broadcast_to(off, F[:, live].shape)
+            else:
+                base = F[:, anc] if off is None else F[:, anc] @ off
+            bj, bk = base[..., :3, j : j + 1], base[..., :3, k : k + 1]  # slices keep `live` the only fancy index
+            cl, sl = c[:, live], s[:, live]
+            F[:, live, :3] = base[..., :3, :]
+            F[:, live, :3, j : j + 1] = cl * bj + sl * bk
+            F[:, live, :3, k : k + 1] = cl * bk - sl * bj
         return F
 
     def points(self, F: np.ndarray) -> np.ndarray:
@@ -163,12 +199,11 @@ class _Chain:
 
         Column j turns about the world axis w (a column of its joint's frame) through the joint's
         position t, so a point moves by w × (p - t) and a direction by w × p.  With W the cross
-        matrix of w, (w × l)ᵀ = lᵀ Wᵀ = -lᵀ W: the sign sits in ``mask``.
+        matrix of w, (w × l)ᵀ = lᵀ Wᵀ = -lᵀ W: the sign sits in ``mask``.  F must be contiguous.
         """
-        G = F[..., self.col_q, :3, :]  # (..., nc, 3, 4)
-        R = G[..., :3]
-        W = R @ self.col_skew @ np.swapaxes(R, -1, -2)  # cross matrix of w = R e_axis
-        t = G[..., None, :, 3]  # (..., nc, 1, 3)
+        flat = F.reshape(F.shape[:-3] + (-1,))
+        W = flat[..., self.col_cross] * _CROSS_SIGN  # (..., nc, 3, 3)
+        t = flat[..., self.col_tail]  # (..., nc, 1, 3)
         lever = p[..., None, :, :] - (t if self.lever_w is None else t * self.lever_w)  # (..., nc, m, 3)
         return (lever @ W) * self.mask
 
@@ -178,7 +213,7 @@ def _schedules(parent: np.ndarray) -> tuple[list, list]:
 
     jumps   pointer jumping: after round r every node holds the product of its 2^r nearest
             ancestors (log2(depth) rounds, each over most nodes)
-    levels  one round per depth, each node times its finished parent (depth rounds, n products)
+    levels  one round per depth (roots first, with no parent), each node times its finished parent
     Rounds are plain slices or ints where the indices allow (a chain), fancy indices otherwise.
     """
     jumps = []
@@ -192,7 +227,10 @@ def _schedules(parent: np.ndarray) -> tuple[list, list]:
     for q in range(parent.size):  # parents come first
         if parent[q] >= 0:
             depth[q] = depth[parent[q]] + 1
-    levels = [_as_slices(np.flatnonzero(depth == d), parent[depth == d]) for d in range(1, depth.max(initial=0) + 1)]
+    levels = []
+    for d in range(depth.max(initial=-1) + 1):
+        live = np.flatnonzero(depth == d)
+        levels.append(_as_slices(live, parent[live]) if d else (_as_slices(live, live)[0], None))
     return jumps, levels
 
 

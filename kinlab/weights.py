@@ -9,10 +9,14 @@ Automatic weights (:func:`automatic_weights`), in the rest pose:
 
 - ``"heat"``: bone heat (Baran & Popović 2007).  Per weighted bone ``i`` solve
   ``(-L + M H) w_i = M H p_i`` with ``L`` the cotangent Laplacian, ``M`` the lumped (barycentric)
-  mass matrix, ``H_jj = k_j / d_j²`` where ``d_j`` is the distance from vertex ``j`` to the nearest
-  bone segment *visible* from it (the straight segment to its closest point crosses no triangle of
-  the vertex's own connected component) and ``k_j`` the number of bones tied at that distance, and
-  ``p_ij = 1/k_j`` for those bones.  One sparse LU factorisation serves every bone.  The result is
+  mass matrix and ``H`` diagonal: ``H_jj = k_j / d_j²`` with ``d_j`` the distance from vertex ``j``
+  to its nearest bone segment and ``k_j`` the number of bones tied at that distance, counting
+  only those *visible* from the vertex (the straight segment to the bone's closest point crosses
+  no triangle of the mesh, of any part); ``p_ij = 1/k_j`` for those bones.  Where the nearest
+  bone is hidden ``H_jj = 0`` and the weights come by diffusion from the neighbours.  One sparse
+  LU factorisation serves every bone.  A part (connected component) from none of whose vertices
+  the nearest bone is visible, e.g. a screw whose nearest bones lie inside other closed parts,
+  would make the system singular: it gets envelope weights, with a KinlabWarning.  The result is
   invariant to rigid motion and uniform scaling of mesh and skeleton together.
 - ``"envelope"``: ``w_i ∝ (d_min / d_i)^power`` with ``d_i`` the distance to bone ``i``'s segment:
   fast, ~1 along a bone, blending across its joints; ignores the surface.
@@ -40,7 +44,7 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from ._validate import as_array, as_index_array
-from .errors import KinlabValueError, KinlabWarning, ShapeError, WeightsError
+from .errors import KinlabTypeError, KinlabValueError, KinlabWarning, ShapeError, WeightsError
 from .kinematics import tails, tips
 from .skeleton import Skeleton
 from .splines import smoothstep
@@ -85,20 +89,22 @@ def automatic_weights(
     skeleton    bones with ``weight_index >= 0`` get columns (see the module docstring)
     method      "heat" (bone heat diffusion) or "envelope" (distance-to-segment falloff)
     sparse      return a scipy CSR matrix (``linear_blend_skinning`` takes it as it is)
-    visibility  heat only: a bone heats a vertex only if visible from it (False: nearest bone)
+    visibility  heat only: the nearest bone heats a vertex only if visible from it
     power       envelope falloff exponent (also used where heat falls back to the envelope)
     threshold   weights below it are set to 0 and rows renormalised (keeps the result sparse)
     returns     (nv, skeleton.n_weights), non-negative, rows summing to 1
 
     Heat falls back to envelope weights, with a KinlabWarning, on a connected component from
-    none of whose vertices any bone is visible (its heat system would be singular); vertices in
-    no (non-degenerate) triangle get envelope weights silently.
+    none of whose vertices the nearest bone is visible (its heat system would be singular);
+    vertices in no (non-degenerate) triangle get envelope weights silently.
     """
     V, F = _check_mesh(V, F)
     if method not in METHODS:
         raise KinlabValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
     if not isinstance(skeleton, Skeleton):
-        raise KinlabValueError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
+        raise KinlabTypeError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
+    if len(V) == 0:
+        raise ShapeError("V: expected at least one vertex, got shape (0, 3)")
     cols = np.flatnonzero(skeleton.weight_index >= 0)
     if cols.size == 0:
         raise WeightsError(
@@ -199,7 +205,6 @@ def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = Non
         keep = np.zeros(W.shape, bool)
         np.put_along_axis(keep, top, True, axis=1)
         W = np.where(keep | held, W, 0.0)
-    W = np.where(W > 0, W, 0.0)
     return _like(_renormalize(W, lock), was_sparse)
 
 
@@ -223,7 +228,7 @@ def smooth(
     returns     like W
     """
     W, was_sparse = _dense_weights(W)
-    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W's rows")
+    _, F = _check_mesh(np.zeros((W.shape[0], 3)), F, what="W (a row per vertex)")
     iterations = int(as_array(iterations, "iterations", (), dtype=np.int64))
     if iterations < 0:
         raise KinlabValueError(f"iterations: expected a count >= 0, got {iterations}")
@@ -391,7 +396,7 @@ def _envelope(V: np.ndarray, a: np.ndarray, b: np.ndarray, power: float) -> np.n
 
 
 def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool) -> np.ndarray:
-    nv, k = len(V), len(a)
+    """Bone-heat weights (nv, k) for segments a->b (k, 3); warnings name the caller's indices."""
     flat = _degenerate(V, F)
     if flat.any():
         warnings.warn(
@@ -400,83 +405,96 @@ def _heat(V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: flo
             KinlabWarning,
             stacklevel=3,
         )
-    F = F[~flat]
+    if flat.all():
+        warnings.warn(
+            "F: no triangle with a non-zero area, so there is no surface for heat to diffuse on; "
+            "the weights are envelope weights",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    # Coincident vertices (a mesh split at UV seams, say) are one point of the surface: weld them,
+    # so that heat flows across the seam and both copies get the same weights (no cracks).
+    # "Coincident" is within 1e-9 of the mesh size, so round-off cannot split a pair.
+    pairs = cKDTree(V).query_pairs(1e-9 * np.linalg.norm(np.ptp(V, axis=0)), output_type="ndarray")
+    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(V), len(V)))
+    weld = connected_components(graph, directed=False)[1]
+    first = np.full(weld.max() + 1, len(V))
+    np.minimum.at(first, weld, np.arange(len(V)))
+    Vw = V[first]  # each welded vertex at the position of its first copy
+    w, blind, comp = _heat_welded(Vw, weld[F[~flat]], a, b, power, visibility)
+    blind = blind[weld]
+    if blind.any():
+        warnings.warn(
+            f"heat weights: from no vertex of {np.unique(comp[weld][blind]).size} connected component(s) "
+            f"({int(blind.sum())} vertices, first: vertex {int(np.argmax(blind))}) is the nearest bone visible, "
+            "so their heat system is singular; they get envelope weights",
+            KinlabWarning,
+            stacklevel=3,
+        )
+    return w[weld]
+
+
+def _heat_welded(
+    V: np.ndarray, F: np.ndarray, a: np.ndarray, b: np.ndarray, power: float, visibility: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Heat weights (nv, k) on a mesh of distinct vertices and non-degenerate triangles; also the
+    (nv,) mask of vertices left with envelope weights for a blind component, and component labels."""
+    nv, k = len(V), len(a)
     t, d = _segment_param(V, a, b)
+    w = _falloff(d, power)  # envelope weights: the fallback
     mass = _mass(V, F)
     comp = _components(nv, F)
     on_mesh = mass > 0
     diag = np.linalg.norm(np.ptp(np.vstack([V, a, b]), axis=0))
     d = np.maximum(d, 1e-9 * diag)  # a vertex on a bone gets a huge but finite heat term
 
-    # Nearest visible bone(s) of every vertex on the mesh: try bones from nearest to farthest.
-    test = _Occlusion(V, F, comp) if visibility else None
+    # Heat from a vertex's nearest bone(s), and only if visible (as Baran & Popović): a farther
+    # bone seen through a gap must not pull a part whose nearest bone is hidden.
+    nearest = d.min(axis=1)
+    vj, bj = np.nonzero((d <= nearest[:, None] * (1 + _TIE)) & on_mesh[:, None])
+    if visibility:
+        seen = _Occlusion(V, F).clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj])
+        vj, bj = vj[seen], bj[seen]
+    heat = np.zeros((nv, k))
+    heat[vj, bj] = mass[vj] / nearest[vj] ** 2
 
-    def visible(vj: np.ndarray, bj: np.ndarray) -> np.ndarray:
-        return test.clear(vj, a[bj] + t[vj, bj, None] * (b - a)[bj]) if test else np.ones(len(vj), bool)
-
-    order = np.argsort(d, axis=1, kind="stable")
-    sees = np.zeros((nv, k), bool)
-    tested = np.zeros((nv, k), bool)
-    pending = np.flatnonzero(on_mesh)
-    for r in range(k):
-        if pending.size == 0:
-            break
-        bone = order[pending, r]
-        ok = visible(pending, bone)
-        sees[pending[ok], bone[ok]] = True
-        tested[pending, bone] = True
-        pending = pending[~ok]
-    nearest = np.where(sees, d, np.inf).min(axis=1)
-    close = (d <= nearest[:, None] * (1 + _TIE)) & np.isfinite(nearest)[:, None]
-    vj, bj = np.nonzero(close & ~tested)  # bones (almost) as near as the nearest visible one
-    ok = visible(vj, bj)
-    sees[vj[ok], bj[ok]] = True
-    heat = np.where(sees & close, mass[:, None] / nearest[:, None] ** 2, 0.0)
-
-    # Components from none of whose vertices a bone is visible have a singular system.
-    heated = np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) > 0
-    solve = on_mesh & heated[comp]
-    blind = np.unique(comp[on_mesh & ~heated[comp]])
-    if blind.size:
-        n_blind = int(np.isin(comp, blind).sum())
-        warnings.warn(
-            f"heat weights: from no vertex of {blind.size} connected component(s) ({n_blind} vertices, first "
-            f"vertex {int(np.argmax(np.isin(comp, blind)))}) is any bone visible, so their heat system is "
-            "singular; they get envelope weights instead",
-            KinlabWarning,
-            stacklevel=3,
-        )
-    w = _envelope(V, a, b, power)
+    # A component from none of whose vertices a bone is visible would have a singular system
+    # (the constants, its Laplacian's null space, get no heat): it keeps the envelope weights.
+    blind = on_mesh & (np.bincount(comp, heat.sum(axis=1), minlength=comp.max() + 1) == 0)[comp]
+    solve = on_mesh & ~blind
     if solve.any():
         idx = np.flatnonzero(solve)
         L = _laplacian(V, F)[idx][:, idx]
         A = (-L + sp.diags(heat[idx].sum(axis=1))).tocsc()
         lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
         x = lu.solve(heat[idx])
-        x = np.clip(x, 0.0, 1.0)  # obtuse triangles can over/undershoot by round-off-sized amounts
+        x = np.clip(x, 0.0, 1.0)  # no discrete maximum principle with obtuse triangles: small overshoots
         w[idx] = x / x.sum(axis=1, keepdims=True)
-    return w
+    return w, blind, comp
 
 
 class _Occlusion:
     """Segment-versus-triangle tests on a uniform grid (no BVH): each segment against the triangles
-    of its start vertex's own component that share a grid cell with it, Möller–Trumbore on those."""
+    that share a grid cell with it, Möller–Trumbore on those."""
 
-    def __init__(self, V: np.ndarray, F: np.ndarray, comp: np.ndarray) -> None:
-        self.V, self.face_comp, self.comp = V, comp[F[:, 0]], comp
+    def __init__(self, V: np.ndarray, F: np.ndarray) -> None:
+        self.V = V
         P = V[F]
         self.o, self.e1, self.e2 = P[:, 0].T.copy(), (P[:, 1] - P[:, 0]).T.copy(), (P[:, 2] - P[:, 0]).T.copy()
+        self.normal = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])  # (nf, 3), for a cheap first test
+        self.offset = np.einsum("fc,fc->f", self.normal, P[:, 0])
         lo_f, hi_f = P.min(axis=1), P.max(axis=1)
         self.origin = V.min(axis=0)
         extent = (hi_f - lo_f).max(axis=1)
-        # Cells about twice a typical triangle; coarser when big triangles would fill too many cells.
+        # Cells the size of a typical triangle (_CELL times its extent), coarser while the triangles
+        # would fill more than ~16 cells each on average (long thin ones fill many).
         self.h = _CELL * max(float(np.median(extent)) if len(extent) else 1.0, 1e-12 * np.ptp(V, axis=0).max() + 1e-300)
         while True:
             lo, hi = self._cells(lo_f), self._cells(hi_f)
             if np.prod(hi - lo + 1, axis=1).sum() <= 16 * len(F) + 1000:
                 break
             self.h *= 2
-        keys, owner = self._box_keys(lo, hi, self.face_comp)
+        keys, owner = self._box_keys(lo, hi)
         sort = np.argsort(keys, kind="stable")
         self.keys, self.faces = keys[sort], owner[sort]
 
@@ -484,48 +502,49 @@ class _Occlusion:
         return np.floor((x - self.origin) / self.h).astype(np.int64)
 
     @staticmethod
-    def _box_keys(lo: np.ndarray, hi: np.ndarray, comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hashed (cell, component) keys of every cell in the integer boxes [lo, hi] (m, 3) of
-        components comp (m,), and their box index.  Collisions only cost time: pairs are checked."""
+    def _box_keys(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Hashed keys of every cell in the integer boxes [lo, hi] (m, 3), and their box index.
+        Hash collisions only cost time: every pair is checked exactly."""
         n = hi - lo + 1
         count = np.prod(n, axis=1)
         owner = np.repeat(np.arange(len(lo)), count)
         local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
         nx, ny = n[owner, 0], n[owner, 1]
         cell = lo[owner] + np.column_stack([local % nx, (local // nx) % ny, local // (nx * ny)])
-        c = cell & 0xFFFF  # 16 bits per axis, and the component above them
-        return (c[:, 0] << 32) | (c[:, 1] << 16) | c[:, 2] | (comp[owner] << 48), owner
+        c = cell & 0x1FFFFF  # 21 bits per axis
+        return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2], owner
 
     def clear(self, src: np.ndarray, Q: np.ndarray) -> np.ndarray:
         """(m,) True where the segment from vertex ``src`` to point ``Q`` (m, 3) crosses no triangle
-        of the vertex's component (triangles at the vertex and touches at either end excepted)."""
+        (triangles at the vertex and touches at either end excepted)."""
         P = self.V[src]
-        m = len(src)
-        Pt, Dt = P.T.copy(), (Q - P).T.copy()
-        blocked = np.zeros(m, bool)
-        # Split long segments into pieces of at most one cell, so each piece touches <= 8 cells.
-        pieces = np.maximum(np.ceil(np.linalg.norm(Q - P, axis=1) / self.h), 1).astype(np.int64)
-        seg = np.repeat(np.arange(m), pieces)
-        j = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
-        s0, s1 = (j / pieces[seg])[:, None], ((j + 1) / pieces[seg])[:, None]
-        x0, x1 = P[seg] + s0 * (Q - P)[seg], P[seg] + s1 * (Q - P)[seg]
-        lo, hi = self._cells(np.minimum(x0, x1)), self._cells(np.maximum(x0, x1))
-        keys, piece = self._box_keys(lo, hi, self.comp[src[seg]])
-        first = np.searchsorted(self.keys, keys, "left")
-        count = np.searchsorted(self.keys, keys, "right") - first
-        # Pairs (segment, face) in chunks of bounded size.
-        cuts = np.searchsorted(np.cumsum(count), np.arange(_CHUNK, count.sum(), _CHUNK), "right")
-        for lo, hi in itertools.pairwise([0, *cuts.tolist(), len(count)]):
-            c = count[lo:hi]
-            if c.sum() == 0:
-                continue
-            pair_seg = seg[piece[lo:hi]].repeat(c)
-            start = first[lo:hi].repeat(c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
-            face = self.faces[start]
-            keep = (self.face_comp[face] == self.comp[src[pair_seg]]) & ~blocked[pair_seg]
-            pair_seg, face = pair_seg[keep], face[keep]
-            hit = _crosses(Pt[:, pair_seg], Dt[:, pair_seg], self.o[:, face], self.e1[:, face], self.e2[:, face])
-            blocked[pair_seg[hit]] = True
+        D = Q - P
+        Pt, Dt = P.T.copy(), D.T.copy()
+        blocked = np.zeros(len(src), bool)
+        # Walk all segments together, one cell-long piece at a time from the vertex outwards, and
+        # drop a segment as soon as it is blocked (usually near its vertex, by the vertex's own part).
+        pieces = np.maximum(np.ceil(np.linalg.norm(D, axis=1) / self.h), 1).astype(np.int64)
+        for j in range(int(pieces.max(initial=0))):
+            live = np.flatnonzero((pieces > j) & ~blocked)
+            if live.size == 0:
+                break
+            x0 = P[live] + (j / pieces[live])[:, None] * D[live]
+            x1 = P[live] + ((j + 1) / pieces[live])[:, None] * D[live]
+            keys, piece = self._box_keys(self._cells(np.minimum(x0, x1)), self._cells(np.maximum(x0, x1)))
+            first = np.searchsorted(self.keys, keys, "left")
+            count = np.searchsorted(self.keys, keys, "right") - first
+            cuts = np.searchsorted(np.cumsum(count), np.arange(_CHUNK, count.sum(), _CHUNK), "right")
+            for lo, hi in itertools.pairwise([0, *cuts.tolist(), len(count)]):  # bounded memory
+                c = count[lo:hi]
+                seg = live[piece[lo:hi]].repeat(c)
+                face = self.faces[first[lo:hi].repeat(c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)]
+                # Only a segment whose ends lie on opposite sides of a triangle's plane can cross it.
+                n = self.normal[face]
+                side = np.einsum("nc,nc->n", n, P[seg]) - self.offset[face]
+                across = side * (side + np.einsum("nc,nc->n", n, D[seg])) < 0
+                seg, face = seg[across], face[across]
+                hit = _crosses(Pt[:, seg], Dt[:, seg], self.o[:, face], self.e1[:, face], self.e2[:, face])
+                blocked[seg[hit]] = True
         return ~blocked
 
 
@@ -543,14 +562,16 @@ def _crosses(P: np.ndarray, d: np.ndarray, o: np.ndarray, e1: np.ndarray, e2: np
     pv = cross(d, e2)
     det = dot(e1, pv)
     scale = np.sqrt(dot(e1, e1) * dot(e2, e2) * dot(d, d))
-    ok = np.abs(det) > 1e-14 * scale  # not parallel
+    ok = np.abs(det) > 1e-9 * scale  # not (within round-off of) parallel
     inv = np.divide(1.0, det, out=np.zeros_like(det), where=ok)
     tv = P - o
     u = dot(tv, pv) * inv
     qv = cross(tv, e1)
     v = dot(d, qv) * inv
     s = dot(e2, qv) * inv
-    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (s > 1e-6) & (s < 1 - 1e-6)
+    # Triangles grown by 1e-9 (barycentric) so that a segment through an edge or a corner is
+    # blocked by both neighbours whatever the round-off: the answer does not depend on the pose.
+    return ok & (u >= -1e-9) & (v >= -1e-9) & (u + v <= 1 + 1e-9) & (s > 1e-6) & (s < 1 - 1e-6)
 
 
 # --- weights helpers ---------------------------------------------------------------------------
@@ -563,10 +584,10 @@ def _dense_weights(W: object) -> tuple[np.ndarray, bool]:
             raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
     else:
         W, was_sparse = as_array(W, "W", (None, None)).copy(), False
-    if W.size and W.min() < 0:
+    if W.size and W.min() < -1e-9:
         j, c = (int(i) for i in np.unravel_index(np.argmin(W), W.shape))
         raise WeightsError(f"W[{j}, {c}] = {W[j, c]:g} is negative; expected weights >= 0")
-    return W, was_sparse
+    return np.maximum(W, 0.0), was_sparse  # (round-off-sized negatives become 0)
 
 
 def _like(W: np.ndarray, sparse: bool) -> np.ndarray | sp.csr_matrix:
