@@ -65,7 +65,8 @@ class RenderThread:
 
         Posts that arrive while a frame is being drawn are merged, newest value per key.  A
         ``compute`` entry is a function run on the render thread before drawing whose returned
-        dict joins the state: slow work (an IK solve) is coalesced like the frames it feeds.
+        dict joins the state: slow work (an IK solve) is coalesced like the frames it feeds.  An
+        ``after`` entry runs once the picture is sent (secondary views, such as plots).
         """
         with self._cond:
             self._pending.update(state)
@@ -129,13 +130,15 @@ class RenderThread:
                 self._cond.notify_all()
 
     def _draw(self, state: dict[str, Any], posted: float) -> None:
-        compute = state.pop("compute", None)
+        compute, after = state.pop("compute", None), state.pop("after", None)
         if compute is not None:
             state.update(compute())
         self.scene.update(**state)
         self._on_frame(self.scene.encode(self._fmt))
         self.frames += 1
         self.latencies.append(time.perf_counter() - posted)
+        if after is not None:
+            after()
 
     def _report(self, exc: Exception) -> None:
         if self._on_error is not None:
@@ -266,8 +269,9 @@ def _figure_png(draw: Callable[[Any], None], size: tuple[float, float] = (5.2, 2
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=size, dpi=90, layout="constrained")
+    fig = Figure(figsize=size, dpi=90)
     FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.16, right=0.97, bottom=0.2, top=0.88)  # fixed: layout engines cost ~10x
     draw(fig.add_subplot())
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -293,8 +297,9 @@ class TimelineWidget(_RigView):
         self.fps = fps
         end = max(anim.end, anim.start + 1.0)
         self.time = W.FloatSlider(
-            description="t (s)", min=anim.start, max=end, step=1 / fps, readout_format=".2f", continuous_update=True
-        )
+            description="t (s)", min=anim.start, max=end, step=1 / fps, readout_format=".2f",
+            continuous_update=True, layout=W.Layout(width="480px"),
+        )  # fmt: skip
         self.time.add_class("kinlab-drive")
         self.play = W.Play(min=0, max=round((end - anim.start) * fps), interval=round(1000 / fps), repeat=True)
         self.play.observe(lambda ch: setattr(self.time, "value", anim.start + ch["new"] / fps), "value")
@@ -335,8 +340,7 @@ class TimelineWidget(_RigView):
         )
         self.children = [
             W.HBox([self.image, W.VBox([self.plot, keys])]),
-            transport,
-            W.HBox([self.interpolation]),
+            W.HBox([*transport.children, self.interpolation]),
             self._tcb_box,
             self.status,
         ]
@@ -422,8 +426,9 @@ class IKWidget(_RigView):
     """Drag goals and watch IK pose the rig.
 
     One goal per end effector (bones ``bones``, default ``rig.ik_bones``), moved with x/y/z
-    sliders; the rig is re-solved from its current pose after every move.  The solver is either
-    the textbook projected gradient descent (SPEC; ``iterations`` steps) or :func:`solve_ik`.
+    sliders; the rig is re-solved from its current pose after every move.  The solver is
+    :func:`solve_ik` (default: fast enough to follow a drag) or the textbook projected gradient
+    descent (SPEC; ``iterations`` steps).
     "replay" animates the last solve's iterations; the plot shows its energy per iteration.
     """
 
@@ -449,7 +454,7 @@ class IKWidget(_RigView):
         ]  # fmt: skip
         self.xyz[0].add_class("kinlab-drive")
         self.solver = W.ToggleButtons(
-            options=[("gradient descent", "pgd"), ("solve_ik", "solve_ik")], value="pgd", description="solver"
+            options=[("solve_ik", "solve_ik"), ("gradient descent", "pgd")], value="solve_ik", description="solver"
         )
         self.iterations = W.IntSlider(description="iterations", min=1, max=500, value=50)
         self.replay = W.Button(description="replay iterations", icon="play")
@@ -478,7 +483,7 @@ class IKWidget(_RigView):
             return
         self.goals[self.goal.value, i] = value
         goals = self.goals.copy()
-        self.renderer.post(goals=goals, compute=lambda: {"xzx": self.solve(goals)})
+        self.renderer.post(goals=goals, compute=lambda: {"xzx": self.solve(goals)}, after=self._draw_plot)
 
     def solve(self, goals: np.ndarray) -> np.ndarray:
         """Solve for ``goals`` ((k, 3)) from the current pose with the chosen solver; returns the pose."""
@@ -501,7 +506,6 @@ class IKWidget(_RigView):
         self.pose, self._history = pose, history
         energy = history[-1][1] if len(history) > 1 else float("nan")
         self.counter.value = f"{len(history) - 1} iterations, E = {energy:.3g}"
-        self._draw_plot()
         return pose
 
     def _replay(self) -> None:
@@ -515,10 +519,10 @@ class IKWidget(_RigView):
         energy = np.array([e for _, e in self._history[1:]], float)
 
         def draw(ax: Any) -> None:
-            if energy.size:
-                ax.semilogy(np.arange(1, energy.size + 1), np.maximum(energy, 1e-16), ".-")
+            if energy.size:  # log10 on a linear axis: log-axis tick labels (mathtext) are ~3x slower
+                ax.plot(np.arange(1, energy.size + 1), np.log10(np.maximum(energy, 1e-16)), ".-")
             ax.set_xlabel("iteration")
-            ax.set_ylabel("E(a)")
+            ax.set_ylabel("log10 E(a)")
             ax.grid(alpha=0.3)
 
         self.plot.value = _figure_png(draw, size=(4.2, 2.4))
@@ -554,12 +558,13 @@ class WeightsWidget(_RigView):
         self.source.observe(lambda _: self._on_source(), "value")
         self.twist.observe(lambda _: self._post(xzx=self.pose()), "value")
         self._on_bone()
-        labels = W.HBox([W.HTML("<b>linear blend (LBS)</b>"), W.HTML("<b>dual quaternion (DQS)</b>")])
-        labels.layout.justify_content = "space-around"
+        captioned = [
+            W.VBox([W.HTML(f"<b>{text}</b>"), image])
+            for text, image in (("linear blend (LBS)", self.lbs_image), ("dual quaternion (DQS)", self.dqs_image))
+        ]
         self.children = [
             W.HBox([self.image, W.VBox([self.bone, self.source, self.twist])]),
-            labels,
-            W.HBox([self.lbs_image, self.dqs_image]),
+            W.HBox(captioned),
             self.status,
         ]
 

@@ -222,7 +222,7 @@ def test_ik_widget_reaches_a_moved_goal(arm):
     w = kl.IKWidget(arm, size=(160, 120))
     try:
         assert w.wait()
-        w.solver.value = "solve_ik"
+        assert w.solver.value == "solve_ik"
         w.xyz[1].value = w.xyz[1].value - 0.3  # the hand starts straight up, at full reach
         w.xyz[0].value = w.xyz[0].value + 0.25
         assert w.wait()
@@ -230,6 +230,10 @@ def test_ik_widget_reaches_a_moved_goal(arm):
         np.testing.assert_allclose(reached, w.goals, atol=1e-4)
         assert (w.pose >= arm.skeleton.xzx_min).all() and (w.pose <= arm.skeleton.xzx_max).all()
         assert len(w._history) > 1 and "iterations" in w.counter.value
+        w.solver.value = "pgd"
+        w.iterations.value = 3
+        w.xyz[2].value = w.xyz[2].value + 0.05
+        assert w.wait() and w.counter.value.startswith("3 iterations")
     finally:
         w.close()
 
@@ -247,3 +251,23 @@ def test_weights_widget_views_and_sources():
     finally:
         w.close()
     assert not any(r.alive for _, r in w._views)
+
+
+def test_cli_demo_and_render_write_animated_gifs(tmp_path, capsys):
+    import imageio.v3 as iio
+
+    from kinlab.cli import main
+
+    gif = tmp_path / "arm.gif"
+    assert main(["demo", "--out", str(gif), "--render-fps", "4"]) == 0
+    out = capsys.readouterr()
+    assert "tip path     hand:" in out.out and f"wrote        {gif}" in out.out and "17/17 frames" in out.err
+    frames = iio.imread(gif, index=None)
+    assert frames.shape[0] == 17 and frames.std() > 5
+    assert np.abs(frames[0].astype(int) - frames[8]).sum() > 0  # it moves
+    kl.write_rig(kl.demo_rig("finger"), tmp_path / "finger.json")
+    assert main(["render", str(tmp_path / "finger.json"), "--out", str(tmp_path / "f.gif"), "--render-fps", "2"]) == 0
+    assert iio.imread(tmp_path / "f.gif", index=None).shape[0] == 6
+    kl.write_rig(kl.Rig(kl.demo_rig("finger").skeleton, name="still"), tmp_path / "still.json")
+    assert main(["render", str(tmp_path / "still.json")]) == 1
+    assert "no keyframes" in capsys.readouterr().err
