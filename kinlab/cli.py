@@ -67,7 +67,7 @@ def _render(rig: Rig, out: str | None, fps: float) -> None:
         print(f"\rrendering    [{bar:30s}] {i}/{n} frames", end="" if i < n else "\n", file=sys.stderr, flush=True)
 
     for written in render_animation(rig, path, fps=fps, progress=progress):
-        print(f"wrote        {written}")
+        print(f"wrote        {Path(written).resolve()}")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -285,6 +285,10 @@ def _json_limits(v: np.ndarray) -> list[float]:
     return np.clip(v, -1e10, 1e10).tolist()
 
 
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 class _Where:
     """Field access that names the file and the field in every error."""
 
@@ -294,71 +298,49 @@ class _Where:
     def fail(self, where: str, msg: str) -> RigFileError:
         return RigFileError(f"{self.path}: {where}: {msg}")
 
-    def get(self, obj: dict, key: str, kind: type, where: str = "", default: Any = ...) -> Any:
+    def _lookup(self, obj: dict, key: str, where: str, default: Any) -> tuple[str, Any, bool]:
+        """The field's full name, its value (or ``default``) and whether it was present."""
         name = f"{where}.{key}" if where else key
-        if key not in obj:
-            if default is ...:
-                raise self.fail(name, "missing")
-            return default
-        value = obj[key]
-        if not isinstance(value, kind):
-            raise self.fail(name, f"expected a {kind.__name__}, got {type(value).__name__} {value!r:.60}")
-        return value
+        if key in obj:
+            return name, obj[key], True
+        if default is ...:
+            raise self.fail(name, "missing")
+        return name, default, False
+
+    def get(self, obj: dict, key: str, kind: type, where: str = "", default: Any = ...) -> Any:
+        name, v, found = self._lookup(obj, key, where, default)
+        if found and not isinstance(v, kind):
+            raise self.fail(name, f"expected a {kind.__name__}, got {type(v).__name__} {v!r:.60}")
+        return v
 
     def number(self, obj: dict, key: str, where: str, integer: bool = False, default: Any = ...) -> Any:
-        name = f"{where}.{key}"
-        if key not in obj:
-            if default is ...:
-                raise self.fail(name, "missing")
-            return default
-        v = obj[key]
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-        if integer:
-            ok = ok and float(v).is_integer()
+        name, v, found = self._lookup(obj, key, where, default)
+        if not found:
+            return v
+        ok = _is_number(v) and np.isfinite(v) and (not integer or float(v).is_integer())
         if not ok:
             raise self.fail(name, f"expected {'an integer' if integer else 'a finite number'}, got {v!r:.60}")
         return int(v) if integer else float(v)
 
     def vector(self, obj: dict, key: str, where: str, default: Any = ...) -> list[float]:
-        name = f"{where}.{key}"
-        if key not in obj:
-            if default is ...:
-                raise self.fail(name, "missing")
-            return default
-        v = obj[key]
-        if not (
-            isinstance(v, list)
-            and len(v) == 3
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-        ):
+        name, v, found = self._lookup(obj, key, where, default)
+        if not found:
+            return v
+        if not (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v)):
             raise self.fail(name, f"expected 3 numbers, got {v!r:.60}")
         return [float(x) for x in v]
 
     def matrix(self, obj: dict, key: str, where: str) -> np.ndarray:
-        name = f"{where}.{key}"
-        if key not in obj:
-            raise self.fail(name, "missing")
-        v = obj[key]
-        ok = (
-            isinstance(v, list)
-            and len(v) in (3, 4)
-            and all(
-                isinstance(r, list)
-                and len(r) == 4
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in r)
-                for r in v
-            )
-        )
-        if not ok:
+        name, v, _ = self._lookup(obj, key, where, ...)
+        rows_ok = isinstance(v, list) and len(v) in (3, 4)
+        if not (rows_ok and all(isinstance(r, list) and len(r) == 4 and all(_is_number(x) for x in r) for r in v)):
             raise self.fail(name, f"expected 3 or 4 rows of 4 numbers, got {v!r:.80}")
         M = np.eye(4)
         M[: len(v)] = v
         return M
 
     def file(self, doc: dict, key: str) -> str:
-        entry = self.get(doc, key, dict)
-        name = self.get(entry, "file", str, key)
-        return name
+        return self.get(self.get(doc, key, dict), "file", str, key)
 
 
 def _read_text(path: Path) -> str:
