@@ -30,19 +30,36 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     if n == 0:
         return np.zeros(a.shape[:-1] + (4, 4))
     plan = _plan(skeleton)
-    # Bone-major layout (n, P, 4, 4), bones in the plan's depth order: each bone's poses are one
-    # contiguous block and each tree level one contiguous range.
     single = a.ndim == 2
-    a = np.moveaxis(a.reshape(-1, n, 3), 1, 0)
-    T = _local_transforms(plan, a if plan.perm is None else a[plan.perm])
-    for dst, src in plan.schedule(T.shape[1]):
-        T[dst] = T[src] @ T[dst]
-    if plan.perm is not None:
-        T = T[plan.inv]
-    T = T[:, 0] if single else np.ascontiguousarray(np.moveaxis(T, 0, 1))
+    a = a.reshape(-1, n, 3)
+    if single:
+        T = _compose(plan, a)[:, 0]
+    else:
+        # Poses in blocks whose working set (~2 MB) stays in cache: on big batches the fresh,
+        # cache-cold temporaries of one whole-batch pass cost more than the arithmetic.
+        T = np.empty(a.shape[:-1] + (4, 4))
+        step = max(1, _BLOCK_BYTES // (128 * n))
+        for p in range(0, len(a), step):
+            T[p : p + step] = np.moveaxis(_compose(plan, a[p : p + step]), 0, 1)
     if root_T is not None:
         T = as_array(root_T, "root_T", (4, 4)) @ T
     return T
+
+
+_BLOCK_BYTES = 2**21
+
+
+def _compose(plan: _Plan, a: np.ndarray) -> np.ndarray:
+    """Posed transforms for poses ``a`` (P, n, 3), bone-major (n, P, 4, 4) in the given bone order.
+
+    Bone-major, bones in the plan's depth order: each bone's poses are one contiguous block and
+    each tree level one contiguous range.
+    """
+    a = np.moveaxis(a, 1, 0)
+    T = _local_transforms(plan, a if plan.perm is None else a[plan.perm])
+    for dst, src in plan.schedule(T.shape[1]):
+        T[dst] = T[src] @ T[dst]
+    return T if plan.perm is None else T[plan.inv]
 
 
 def _axis_terms(axis: int) -> np.ndarray:
@@ -76,7 +93,9 @@ def _local_transforms(plan: _Plan, a: np.ndarray) -> np.ndarray:
     u[0] = 1.0
     np.cos(r, out=u[1])
     np.sin(r, out=u[2])
-    m = u[_MA, 0] * u[_MB, 1] * u[_MC, 2]  # (q, n, P)
+    # (u1 ⊗ u2) first: 9 products, then one gather of the q used pairs (the same products, in the
+    # same order, as gathering u1[a], u2[b], u3[c] separately, with one gather of q instead of two).
+    m = (u[:, None, 0] * u[None, :, 1])[_MA, _MB] * u[_MC, 2]  # (q, n, P)
     T = np.empty(a.shape[:-1] + (4, 4))
     T[..., :3, :] = (m.transpose(1, 2, 0) @ plan.K).reshape(a.shape[:-1] + (3, 4))
     T[..., 3, :] = (0.0, 0.0, 0.0, 1.0)

@@ -111,3 +111,22 @@ def test_too_many_pose_axes():
     s = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
     with pytest.raises(kl.ShapeError, match=r"expected shape \(2, 3\) or \(P, 2, 3\)"):
         kl.forward_kinematics(s, np.zeros((2, 2, 2, 3)))
+
+
+@settings(max_examples=10, deadline=None)
+@given(random_tree(max_bones=12))
+def test_batches_split_into_blocks_match_recursion(skel):
+    """Big batches are composed in cache-sized blocks of poses; force several blocks (3 poses
+    each) and a ragged last one, and check every pose against the plain recursion."""
+    from kinlab import kinematics
+
+    rng = np.random.default_rng(skel.n_bones)
+    poses = rng.uniform(-90, 90, (8, skel.n_bones, 3))
+    block = kinematics._BLOCK_BYTES
+    try:
+        kinematics._BLOCK_BYTES = 3 * 128 * skel.n_bones
+        T = kl.forward_kinematics(skel, poses)
+    finally:
+        kinematics._BLOCK_BYTES = block
+    for p in range(len(poses)):
+        np.testing.assert_allclose(T[p], recursive_fk(skel.parent, skel.rest_T, poses[p]), atol=1e-10)
