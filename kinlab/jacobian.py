@@ -174,21 +174,30 @@ class _Chain:
         return F
 
     def _frames_by_level(self, theta: np.ndarray) -> np.ndarray:
-        """:meth:`frames` for a batch (A, 3n): one round per depth, turning two columns per joint."""
+        """:meth:`frames` for a batch (A, 3n): one round per depth, turning two columns per joint.
+
+        Worked joint-major, ``G[q, row, col, pose]`` (top 3x4 of each frame), so that every step
+        reads and writes contiguous runs of poses; pose-major (A, 3n, 4, 4) would touch one
+        cache line per pose and entry.  One transposing copy at the end gives the usual layout.
+        """
         st = self.structure
-        c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
-        F = np.zeros(theta.shape + (4, 4))
-        F[..., 3, 3] = 1.0
+        c, s = np.cos(theta.T), np.sin(theta.T)  # (3n, A)
+        G = np.empty(theta.shape[::-1][:1] + (3, 4) + theta.shape[:1])
         for live, anc, j, k, off in st.levels:
             if anc is None:
-                base = np.broadcast_to(off, F[:, live].shape)
-            else:
-                base = F[:, anc] if off is None else F[:, anc] @ off
-            bj, bk = base[..., :3, j : j + 1], base[..., :3, k : k + 1]  # slices keep `live` the only fancy index
-            cl, sl = c[:, live], s[:, live]
-            F[:, live, :3] = base[..., :3, :]
-            F[:, live, :3, j : j + 1] = cl * bj + sl * bk
-            F[:, live, :3, k : k + 1] = cl * bk - sl * bj
+                base = off[..., :3, :, None]
+            elif off is None:
+                base = G[anc]
+            else:  # (F · off)[row] = offᵀ · F[row]: F's implicit bottom row (0 0 0 1) meets off's
+                base = np.swapaxes(off, -1, -2)[..., None, :, :] @ G[anc]
+            bj, bk = base[..., j, :], base[..., k, :]
+            cl, sl = c[live][..., None, :], s[live][..., None, :]
+            G[live] = base
+            G[live, :, j] = cl * bj + sl * bk
+            G[live, :, k] = cl * bk - sl * bj
+        F = np.empty(theta.shape + (4, 4))
+        F[..., :3, :] = G.transpose(3, 0, 1, 2)
+        F[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
         return F
 
     def points(self, F: np.ndarray) -> np.ndarray:

@@ -177,3 +177,24 @@ def test_structure_cache_tells_skeletons_apart():
     posed = a.at([[10, 20, 30], [40, 50, 60]])
     for skel in (a, b, posed, a, b):
         np.testing.assert_allclose(kl.kinematics_jacobian(skel, [1]), central_jacobian(skel, [1]), atol=1e-8)
+
+
+@settings(max_examples=15, deadline=None)
+@given(posed_tree(max_bones=10), st.integers(0, 2**16))
+def test_joint_frames_by_level_and_by_jumps_match_recursion(skel, seed):
+    """The solver's virtual-joint frames, composed level by level (batches) and by pointer
+    jumping (one pose): each bone's last joint frame is its posed ``T · rest_T``."""
+    from reference import recursive_fk
+
+    from kinlab.jacobian import _BATCH_LEVELS, _Chain, _tip_items
+
+    n = skel.n_bones
+    bones = np.arange(n)
+    chain = _Chain(skel, bones, _tip_items(skel, bones))
+    poses = np.random.default_rng(seed).uniform(-180, 180, (_BATCH_LEVELS, n, 3))
+    theta = chain.structure.theta(poses.reshape(len(poses), 3 * n))
+    by_level = chain.frames(theta)
+    for p in (0, len(poses) - 1):
+        want = recursive_fk(skel.parent, skel.rest_T, poses[p]) @ skel.rest_T
+        np.testing.assert_allclose(by_level[p, chain.item_q], want, atol=1e-10)
+        np.testing.assert_allclose(chain.frames(theta[p]), by_level[p], atol=1e-12)
