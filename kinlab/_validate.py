@@ -33,17 +33,20 @@ def as_array(
         a = np.asarray(x)
     except Exception as exc:  # ragged nested lists and the like
         raise KinlabTypeError(f"{name}: expected an array of shape {_shape_text(shape)}: {exc}") from None
-    if a.dtype == object or not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+    # dtype.kind tests give np.issubdtype's answers (numbers: bool b, integer i/u/m (timedelta
+    # counts as one), float f, complex c) a few µs cheaper; this runs in every public call.
+    kind = a.dtype.kind
+    if kind not in "biufcm":
         raise KinlabTypeError(f"{name}: expected numbers of shape {_shape_text(shape)}, got {a.dtype} values")
-    if np.issubdtype(dtype, np.integer):
-        if a.size and not np.issubdtype(a.dtype, np.integer):
+    if np.dtype(dtype).kind in "ium":
+        if a.size and kind not in "ium":
             if not np.all(np.isfinite(a)) or np.any(a != np.round(a)):
                 raise KinlabTypeError(f"{name}: expected integers, got {a.dtype} values {a.ravel()[:5]}")
         a = a.astype(np.int64)
     else:
         a = a.astype(dtype, copy=False)
     _check_shape(a, name, shape)
-    if finite and np.issubdtype(a.dtype, np.floating):
+    if finite and a.dtype.kind == "f" and not np.isfinite(a).all():
         bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
