@@ -51,3 +51,20 @@ def test_version_matches_metadata():
     except Exception:
         pytest.skip("kinlab is not installed (running from a source tree)")
     assert installed == kinlab.__version__
+
+
+def test_readme_tour_runs(tmp_path, monkeypatch):
+    """The README's tour code blocks run as written (its rig file is a demo rig saved first)."""
+    import kinlab as kl
+
+    text = (ROOT / "README.md").read_text()
+    tour = text.split("## A short tour", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```python\n(.*?)\n```", tour, re.S)
+    assert blocks
+    monkeypatch.chdir(tmp_path)
+    kl.write_rig(kl.demo_rig("robot-arm"), tmp_path / "robot-arm.json")
+    namespace: dict = {}
+    for block in blocks:
+        exec(block, namespace)
+    assert (tmp_path / "copy.json").is_file()
+    assert namespace["res"].converged
