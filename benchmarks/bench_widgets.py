@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import kinlab as kl  # noqa: E402
-from kinlab.demo import tube_mesh  # noqa: E402
+from kinlab.rigs.demo import tube_mesh  # noqa: E402
 
 
 def big_finger(n_around: int = 100, n_along: int = 200) -> kl.Rig:

@@ -7,7 +7,6 @@ along +x, forward kinematics, skinning, Catmull-Rom keys) follow the course's SP
 from __future__ import annotations
 
 from .animation import INTERPOLATIONS, Animation
-from .demo import demo_rig, demo_rigs, tube_mesh
 from .errors import (
     KeyframeError,
     KinlabError,
@@ -19,12 +18,18 @@ from .errors import (
     SkeletonError,
     WeightsError,
 )
-from .ik import end_effectors_objective_and_gradient, line_search, projected_gradient_descent
-from .ik_solver import IKResult, solve_ik, solve_ik_batch
-from .io import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
-from .jacobian import kinematics_jacobian
+from .ik import (
+    IKResult,
+    end_effectors_objective_and_gradient,
+    kinematics_jacobian,
+    line_search,
+    projected_gradient_descent,
+    solve_ik,
+    solve_ik_batch,
+)
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .rig import Rig
+from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
 from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
@@ -51,8 +56,10 @@ __version__ = "0.1.0"
 # The 3D views and notebook widgets need the `jupyter` extra (pyvista, ipywidgets); they load on
 # first use (kl.viz.Scene, kl.widgets.PoseWidget, kl.PoseWidget) so `import kinlab` stays light.
 _LAZY = {
-    "viz": "viz", "widgets": "widgets", "Scene": "viz", "render_animation": "viz",
-    "PoseWidget": "widgets", "TimelineWidget": "widgets", "IKWidget": "widgets", "WeightsWidget": "widgets",
+    "viz": "notebook.viz", "widgets": "notebook.widgets",
+    "Scene": "notebook.viz", "render_animation": "notebook.viz",
+    "PoseWidget": "notebook.widgets", "TimelineWidget": "notebook.widgets", "IKWidget": "notebook.widgets",
+    "WeightsWidget": "notebook.widgets",
 }  # fmt: skip
 
 
@@ -61,7 +68,7 @@ def __getattr__(name: str):
         import importlib
 
         module = importlib.import_module(f".{_LAZY[name]}", __name__)
-        return module if name == _LAZY[name] else getattr(module, name)
+        return module if _LAZY[name].endswith("." + name) else getattr(module, name)
     raise AttributeError(f"module 'kinlab' has no attribute {name!r}")
 
 

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .demo import demo_rig, demo_rigs
 from .errors import KinlabError, KinlabValueError
-from .io import read_rig, write_dmat
 from .kinematics import forward_kinematics, tips
 from .rig import Rig
+from .rigs.demo import demo_rig, demo_rigs
+from .rigs.files import read_rig, write_dmat
 from .weights import automatic_weights, prune
 
 
@@ -53,7 +53,7 @@ def _ancestors(skel, b: int) -> list[int]:
 def _render(rig: Rig, out: str | None, fps: float) -> None:
     """Render the rig's animation to a GIF (and MP4 with imageio-ffmpeg), with a progress bar."""
     try:
-        from .viz import render_animation
+        from .notebook.viz import render_animation
     except ImportError as exc:
         print(f"(not rendering: {exc.name} is missing; pip install 'kinlab[jupyter]' to get pictures)")
         return

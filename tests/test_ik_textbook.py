@@ -110,7 +110,7 @@ def test_line_search_returns_a_halving_that_decreases(max_step):
     sigma = kl.line_search(f, proj, z, dz, max_step)
     assert sigma > 0
     k = np.log2(max_step / sigma)
-    assert np.isclose(k, round(k)) and 0 <= round(k) <= kl.ik.MAX_HALVINGS
+    assert np.isclose(k, round(k)) and 0 <= round(k) <= kl.ik.textbook.MAX_HALVINGS
     assert f(proj(z + sigma * dz)) < f(z)
     if sigma < max_step:  # the step twice as long did not decrease
         assert f(proj(z + 2 * sigma * dz)) >= f(z)
@@ -186,7 +186,7 @@ def test_joint_frames_by_level_and_by_jumps_match_recursion(skel, seed):
     jumping (one pose): each bone's last joint frame is its posed ``T · rest_T``."""
     from reference import recursive_fk
 
-    from kinlab.jacobian import _BATCH_LEVELS, _Chain, _tip_items
+    from kinlab.ik.jacobian import _BATCH_LEVELS, _Chain, _tip_items
 
     n = skel.n_bones
     bones = np.arange(n)

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from ..demo import demo_rig
 from ..kinematics import forward_kinematics, transformed_tips
+from ..rigs.demo import demo_rig
 from ..skeleton import Skeleton
 from .spec import Case, FunctionSpec, SpecError
 

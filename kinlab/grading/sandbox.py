@@ -56,11 +56,11 @@ SANDBOX_USER = "nobody"
 # Imported once by the fork server, so students can use them even where the sandbox user cannot
 # read Python's own files (unittest: numpy < 2 pulls it in lazily through numpy.testing).
 PRELOAD = [
-    "numpy", "numpy.linalg", "numpy.random", "scipy.sparse", "kinlab", "kinlab.viz", "kinlab.grading.runner",
+    "numpy", "numpy.linalg", "numpy.random", "scipy.sparse", "kinlab", "kinlab.notebook.viz", "kinlab.grading.runner",
     "math", "cmath", "copy", "functools", "itertools", "collections", "json", "random", "typing",
     "dataclasses", "warnings", "numbers", "time", "fractions", "decimal", "statistics", "operator", "unittest",
 ]  # fmt: skip
-ALLOWED = ["kinlab.demo.demo_rig", "kinlab.io.read_rig"]  # entry points students may call anywhere
+ALLOWED = ["kinlab.rigs.demo.demo_rig", "kinlab.rigs.files.read_rig"]  # entry points students may call anywhere
 _FILE_LIMIT = 32 << 20  # bytes per file the child writes (its output included)
 _READ_LIMIT = 64 << 20
 _BOOT_SECONDS = 30.0  # interpreter + numpy + kinlab start-up, before any student code

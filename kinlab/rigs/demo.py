@@ -10,11 +10,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .animation import Animation
-from .errors import KinlabValueError
-from .rig import Rig
-from .skeleton import Skeleton, rest_transform
-from .weights import automatic_weights
+from ..animation import Animation
+from ..errors import KinlabValueError
+from ..rig import Rig
+from ..skeleton import Skeleton, rest_transform
+from ..weights import automatic_weights
 
 __all__ = ["demo_rig", "demo_rigs", "tube_mesh"]
 

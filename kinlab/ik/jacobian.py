@@ -15,11 +15,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_index_array
-from .errors import KinlabValueError
-from .kinematics import forward_kinematics, tips
-from .rotations import rigid_inverse
-from .skeleton import Skeleton
+from .._validate import as_index_array
+from ..errors import KinlabValueError
+from ..kinematics import forward_kinematics, tips
+from ..rotations import rigid_inverse
+from ..skeleton import Skeleton
 
 __all__ = ["FD_STEP", "kinematics_jacobian"]
 

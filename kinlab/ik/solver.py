@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_array, as_index_array
-from .errors import KinlabTypeError, KinlabValueError, ShapeError
+from .._validate import as_array, as_index_array
+from ..errors import KinlabTypeError, KinlabValueError, ShapeError
+from ..rig import Rig
+from ..skeleton import Skeleton
 from .jacobian import _chain, _structure, _tip_items
-from .rig import Rig
-from .skeleton import Skeleton
 
 __all__ = ["IKResult", "solve_ik", "solve_ik_batch"]
 
@@ -171,7 +171,7 @@ class _Problem:
 
     Tips are points (w = 1); orientations are frame axes (w = 0): e_x for a direction target,
     e_x, e_y, e_z for a rotation target.  The solver's unknowns are the free virtual-joint angles
-    (radians, see :class:`kinlab.jacobian._Chain`); joints with equal limits stay pinned.
+    (radians, see :class:`kinlab.ik.jacobian._Chain`); joints with equal limits stay pinned.
     """
 
     def __init__(self, skeleton, targets, bones, weights, orientations, orientation_weights, a0, batched):

@@ -1,6 +1,6 @@
 """Notebook widgets (ipywidgets 8) that pose, animate and inspect rigs with a live 3D view.
 
-Each 3D view is a :class:`~kinlab.viz.Scene` owned by a :class:`RenderThread`: VTK may only draw
+Each 3D view is a :class:`~kinlab.notebook.viz.Scene` owned by a :class:`RenderThread`: VTK may only draw
 on the thread that made its OpenGL context, while widget callbacks can arrive on any thread (in
 JupyterLab 4.6 with ipykernel 7, comms may run on a subshell thread).  Callbacks only post the
 newest state to the render thread's mailbox; the render thread draws the newest state it finds
@@ -18,14 +18,14 @@ from typing import Any
 import ipywidgets as W
 import numpy as np
 
-from .animation import INTERPOLATIONS, Animation
-from .errors import KinlabError
-from .ik import end_effectors_objective_and_gradient, projected_gradient_descent
-from .ik_solver import solve_ik
-from .kinematics import tips
-from .rig import Rig
+from ..animation import INTERPOLATIONS, Animation
+from ..errors import KinlabError
+from ..ik.solver import solve_ik
+from ..ik.textbook import end_effectors_objective_and_gradient, projected_gradient_descent
+from ..kinematics import tips
+from ..rig import Rig
+from ..weights import automatic_weights
 from .viz import Scene, _pyvista, own_by_cell
-from .weights import automatic_weights
 
 __all__ = ["IKWidget", "PoseWidget", "RenderThread", "TimelineWidget", "WeightsWidget"]
 

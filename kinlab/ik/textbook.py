@@ -14,10 +14,10 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_array, as_index_array
-from .errors import KinlabValueError, ShapeError
+from .._validate import as_array, as_index_array
+from ..errors import KinlabValueError, ShapeError
+from ..skeleton import Skeleton
 from .jacobian import _DEG, _Chain, _tip_items
-from .skeleton import Skeleton
 
 __all__ = [
     "MAX_HALVINGS",

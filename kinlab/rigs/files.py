@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from .animation import Animation
-from .errors import KinlabError, RigFileError
-from .rig import Rig
-from .skeleton import Skeleton
+from ..animation import Animation
+from ..errors import KinlabError, RigFileError
+from ..rig import Rig
+from ..skeleton import Skeleton
 
 __all__ = ["read_dmat", "read_mesh", "read_rig", "write_dmat", "write_mesh", "write_rig"]
 

@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_array, as_index_array
-from .errors import KinlabValueError
-from .kinematics import forward_kinematics, tails, tips
-from .rig import Rig
-from .skinning import dual_quaternion_skinning, lbs_matrix, stack_transforms
+from .._validate import as_array, as_index_array
+from ..errors import KinlabValueError
+from ..kinematics import forward_kinematics, tails, tips
+from ..rig import Rig
+from ..skinning import dual_quaternion_skinning, lbs_matrix, stack_transforms
 
 __all__ = ["BONE_COLORS", "Scene", "bone_colors", "render_animation", "weight_colors"]
 
