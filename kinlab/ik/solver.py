@@ -16,8 +16,9 @@ many problems at once, vectorised over the batch; problems drop out of the array
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,13 +33,18 @@ __all__ = ["IKResult", "solve_ik", "solve_ik_batch"]
 
 Callback = Callable[[int, np.ndarray, "float | np.ndarray"], object]
 
-_TAU = 1.0  # first damping, relative to the largest diagonal entry of JᵀJ
-_MAX_TURN = 0.35  # radians: a step is scaled down so that no joint turns more than this
-_FTOL = 1e-10  # stalled: an accepted step lowered E by less than this fraction of E
-_DOWN = 0.3  # damping factor after an accepted step
-_MU_MAX = 1e30  # stalled: the damping grew so large that no step lowers E
-_REACHED, _STATIONARY, _MAX_ITERS = 0, 1, 2
-_REASONS = np.array(["reached", "stationary", "max_iters"])
+_TAU = 0.1  # first damping, relative to the largest diagonal entry of JᵀJ
+_MU_MIN = 1e-12  # least damping, relative to the same (keeps the systems well posed)
+_MU_MAX = 1e20  # stalled: the damping grew so large (relative) that no step lowers E
+_MAX_TURN = 0.7  # radians: a step is scaled down so that no joint turns more than this
+_FTOL = 1e-12  # stalled: an accepted step lowered E by less than this fraction of E
+_DOWN = 0.1  # least factor on the damping after a step the model predicted well
+_SLOW, _PATIENCE = 0.1, 5  # searching: give up after this many iterations in a row lowering E < 10%
+_PASSES = 3  # active-set passes per step
+_ROUND = 8  # restarts tried at once (vectorised)
+_RESTART_STEP = 0.5  # radians: spread of the restarts around the best pose so far
+_REACHED, _STATIONARY, _MAX_ITERS, _MAX_TIME = 0, 1, 2, 3
+_REASONS = np.array(["reached", "stationary", "max_iters", "max_time"])
 
 
 @dataclass
@@ -79,7 +85,8 @@ def solve_ik(
     a0: ArrayLike | None = None,
     tol: float = 1e-6,
     max_iters: int = 100,
-    restarts: int = 2,
+    restarts: int = 16,
+    max_time: float | None = None,
     callback: Callback | None = None,
 ) -> IKResult:
     """Pose ``skeleton`` so that the tips of ``bones`` reach ``targets``, within the joint limits.
@@ -107,7 +114,7 @@ def solve_ik(
     """
     prob = _Problem(skeleton, targets, bones, weights, orientations, orientation_weights, a0, batched=False)
     report = None if callback is None else (lambda it, a, e: callback(it, a[0], float(e[0])))
-    res = _solve(prob, regularization, tol, max_iters, restarts, report)
+    res = _solve(prob, regularization, tol, max_iters, restarts, max_time, report)
     return IKResult(
         angles=res.angles[0],
         tips=res.tips[0],
@@ -132,7 +139,8 @@ def solve_ik_batch(
     a0: ArrayLike | None = None,
     tol: float = 1e-6,
     max_iters: int = 100,
-    restarts: int = 2,
+    restarts: int = 16,
+    max_time: float | None = None,
     callback: Callback | None = None,
 ) -> IKResult:
     """:func:`solve_ik` for B problems on one skeleton at once, vectorised over the batch.
@@ -147,7 +155,7 @@ def solve_ik_batch(
     ``solve_ik(skeleton, targets[i], ...)`` (to rounding).
     """
     prob = _Problem(skeleton, targets, bones, weights, orientations, orientation_weights, a0, batched=True)
-    return _solve(prob, regularization, tol, max_iters, restarts, callback)
+    return _solve(prob, regularization, tol, max_iters, restarts, max_time, callback)
 
 
 def _number(x: object, name: str, *, whole: bool = False) -> float:
@@ -272,6 +280,11 @@ class _Problem:
         self.lo, self.hi = st.q_lo[free_q], st.q_hi[free_q]
         self.bones, self.n, self.k, self.B = bones, n, k, B
 
+    def pose(self, x: np.ndarray) -> np.ndarray:
+        """Free angles (A, nf) radians -> poses (A, n, 3) in degrees, inside the limits (the clip
+        takes away the last ulp of the radian round trip)."""
+        return np.clip(self.chain.structure.pose(self.theta(x)).reshape(-1, self.n, 3), *self.limits)
+
     def theta(self, x: np.ndarray) -> np.ndarray:
         """Free angles (A, nf) -> all virtual-joint angles (A, 3n), radians."""
         if self.all_free:
@@ -281,153 +294,280 @@ class _Problem:
         return theta
 
 
-def _solve(prob: _Problem, regularization, tol, max_iters, restarts, report) -> IKResult:
-    lam = _number(regularization, "regularization")
-    tol = _number(tol, "tol")
-    max_iters = _number(max_iters, "max_iters", whole=True)
-    restarts = _number(restarts, "restarts", whole=True)
-    x, pts, E, its, why = _levenberg_marquardt(prob, prob.x0, prob.target, prob.x0, lam, tol, max_iters, report)
-    rng = None
-    for _ in range(restarts):
-        again = np.flatnonzero(why == _STATIONARY)
-        if not again.size:
+def _solve(prob: _Problem, regularization, tol, max_iters, restarts, max_time, report) -> IKResult:
+    """The first attempt from ``prob.x0``, then rounds of restarts for the problems not yet reached."""
+    run = _Settings(
+        lam=_number(regularization, "regularization"),
+        tol2=_number(tol, "tol") ** 2,
+        max_iters=_number(max_iters, "max_iters", whole=True),
+        deadline=time.perf_counter() + (np.inf if max_time is None else _number(max_time, "max_time")),
+    )
+    left = _number(restarts, "restarts", whole=True)
+    rows = _Rows.start(prob, run, np.arange(prob.B), prob.x0)
+    best = _Best.of(rows)
+    run.patience = _PATIENCE
+    _levenberg_marquardt(prob, run, rows, best, report)
+    rng = np.random.default_rng(0)  # fixed seed: results are reproducible, and batched == one by one
+    while left and prob.lo.size and not run.timed_out:
+        pending = np.flatnonzero(best.why != _REACHED)
+        if not pending.size:
             break
-        if rng is None:  # fixed seed: results are reproducible, and batched == one by one
-            rng = np.random.default_rng(0)
-            span = np.maximum(prob.lo, -np.pi), np.minimum(prob.hi, np.pi)
-        start = np.broadcast_to(rng.uniform(*span), (again.size, prob.lo.size))
-        x2, p2, E2, its2, why2 = _levenberg_marquardt(
-            prob, start, prob.target[again], prob.x0[again], lam, tol, max_iters, None
-        )
-        its[again] += its2
-        better = E2 < E[again]
-        idx = again[better]
-        x[idx], pts[idx], E[idx], why[idx] = x2[better], p2[better], E2[better], why2[better]
-        if report is not None and idx.size:
-            report(int(its.max()), prob.chain.structure.pose(prob.theta(x)).reshape(prob.B, prob.n, 3), E)
-    return _result(prob, x, pts, E, its, why)
+        count = min(left, _ROUND)
+        left -= count
+        before = best.E.copy()
+        nf = prob.lo.size
+        starts = _restart_poses(prob, best.x[pending], rng.standard_normal((count, nf)), rng.random((count, nf)))
+        rows = _Rows.start(prob, run, np.repeat(pending, count), starts)
+        _levenberg_marquardt(prob, run, rows, best, None)
+        if report is not None and (best.E < before).any():
+            report(int(best.its.max()), prob.pose(best.x), best.E)
+    pending = np.flatnonzero(best.why != _REACHED)
+    if pending.size and not run.timed_out:  # polish the best poses of the problems not reached
+        before = best.E.copy()
+        run.patience = None
+        _levenberg_marquardt(prob, run, _Rows.start(prob, run, pending, best.x[pending]), best, None)
+        if report is not None and (best.E < before).any():
+            report(int(best.its.max()), prob.pose(best.x), best.E)
+    return _result(prob, best)
 
 
-def _levenberg_marquardt(prob: _Problem, x, target, ref, lam: float, tol: float, max_iters: int, report):
-    """Bounded LM on A problems at once: x (A, nf) start angles (radians), target (A, m, 3), ref
-    (A, nf) the regulariser's pose.  Returns x, the items' points, E, iterations and reason codes."""
-    chain, sw, lo, hi = prob.chain, prob.sqrt_w, prob.lo, prob.hi
-    m3, nf = 3 * sw.size, lo.size
-    dual = m3 < nf  # solve the smaller of the (3m)² and nf² systems
-    eye = np.eye(min(m3, nf))
-    tol2 = tol * tol
-    weighted, checked = prob.weighted, prob.checked
+@dataclass
+class _Settings:
+    """How one solve runs: the regulariser, the stopping rules and the clock."""
 
-    def evaluate(x, target):
-        F = chain.frames(prob.theta(x))
-        p = chain.points(F)
-        diff = p - target  # (A, m, 3)
-        r = (diff * sw[:, None] if weighted else diff).reshape(len(x), m3)
-        E = np.einsum("ij,ij->i", r, r)
-        if lam:
-            E += lam * np.einsum("ij,ij->i", x - ref, x - ref)
-        sq = np.einsum("imc,imc->im", diff, diff)
-        gap = (sq if checked is None else sq * checked).max(axis=1)  # worst squared miss
-        return [x, F, p, r, E, gap]
+    lam: float  # λ on Σ (x - ref)², radians
+    tol2: float  # reached: every checked item's squared miss below this
+    max_iters: int  # per attempt
+    deadline: float  # time.perf_counter() at which the solve returns what it has
+    timed_out: bool = False
+    patience: int | None = None  # give up after this many slow iterations in a row (None: never)
 
-    A = len(x)
-    out_x, out_p, out_E = np.array(x, dtype=float), np.zeros(target.shape), np.zeros(A)
-    out_it, out_why = np.zeros(A, dtype=np.int64), np.full(A, _MAX_ITERS)
-    run = np.arange(A)
-    state = evaluate(out_x.copy(), target)
-    mu = np.full(A, -1.0)  # set from the first Jacobian
-    nu = np.full(A, 2.0)
-    lin = None  # the linearisation at the current poses, kept while steps are rejected
 
-    def retire(stop, why):
-        nonlocal run, target, ref, mu, nu, state, lin
-        idx = run[stop]
-        out_x[idx], out_p[idx], out_E[idx], out_it[idx], out_why[idx] = (
-            state[0][stop],
-            state[2][stop],
-            state[4][stop],
-            it,
-            why,
-        )
-        if stop.all():  # the common end of a single solve: nothing left to carry on
-            run = run[:0]
+@dataclass
+class _Rows:
+    """The LM iterates, one row per start: A rows, nf free angles, m items.
+
+    Rows of one problem share its ``owner``; a problem's first attempt is one row, a round of
+    restarts several.
+    """
+
+    owner: np.ndarray  # (A,) the problem of each row
+    target: np.ndarray  # (A, m, 3)
+    ref: np.ndarray  # (A, nf) the regulariser's pose (the problem's start)
+    x: np.ndarray  # (A, nf) free angles, radians, inside the limits
+    F: np.ndarray  # (A, 3n, 4, 4) posed virtual-joint frames at x
+    p: np.ndarray  # (A, m, 3) posed items
+    r: np.ndarray  # (A, 3m) weighted residuals
+    E: np.ndarray  # (A,) energy
+    gap: np.ndarray  # (A,) worst squared miss of a checked item
+    mu: np.ndarray  # (A,) LM damping, set from the first Jacobian
+    nu: np.ndarray  # (A,) growth factor of the damping after a rejected step
+    scale: np.ndarray  # (A,) the largest curvature at the start (-1 before the first Jacobian)
+    slow: np.ndarray  # (A,) iterations in a row that lowered E by less than _SLOW of it
+
+    @classmethod
+    def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray) -> _Rows:
+        target, ref = prob.target[owner], prob.x0[owner]
+        A = owner.size
+        return cls(owner, target, ref, *_evaluate(prob, run, x, target, ref), np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A, dtype=np.int64))
+
+    def take(self, keep: np.ndarray) -> None:
+        """Keep only the rows ``keep`` (a boolean mask)."""
+        for f in fields(self):
+            setattr(self, f.name, getattr(self, f.name)[keep])
+
+    def accept(self, trial: tuple, ok: np.ndarray) -> None:
+        """Move the rows ``ok`` to their trial point (x, F, p, r, E, gap)."""
+        names = ("x", "F", "p", "r", "E", "gap")
+        if ok.all():
+            for name, value in zip(names, trial, strict=True):
+                setattr(self, name, value)
             return
-        keep = ~stop
-        run, target, ref, mu, nu = run[keep], target[keep], ref[keep], mu[keep], nu[keep]
-        state = [s[keep] for s in state]
-        lin = None if lin is None else [None if s is None else s[keep] for s in lin]
+        for name, value in zip(names, trial, strict=True):
+            getattr(self, name)[ok] = value[ok]
 
+
+@dataclass
+class _Best:
+    """Per problem, the lowest-energy pose found so far and why its attempt ended.  (B, ...)"""
+
+    x: np.ndarray
+    p: np.ndarray
+    E: np.ndarray
+    why: np.ndarray  # reason codes
+    its: np.ndarray  # LM iterations spent on the problem, all attempts
+
+    @classmethod
+    def of(cls, rows: _Rows) -> _Best:
+        """The starting points of the first attempt (one row per problem)."""
+        B = rows.owner.size
+        return cls(rows.x.copy(), rows.p.copy(), rows.E.copy(), np.full(B, _MAX_ITERS), np.zeros(B, dtype=np.int64))
+
+    def fold(self, rows: _Rows, stop: np.ndarray, why: np.ndarray | int) -> None:
+        """Keep the rows ``stop`` that end lower than the best so far of their problems (a reached
+        row always wins over an unreached best)."""
+        why = np.broadcast_to(why, rows.owner.shape)[stop]
+        owner, E = rows.owner[stop], rows.E[stop]
+        order = np.lexsort((E, why != _REACHED, owner))  # per problem: reached first, then lowest E
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = owner[order[1:]] != owner[order[:-1]]
+        pick = order[first]
+        o, w, e = owner[pick], why[pick], E[pick]
+        better = (self.why[o] != _REACHED) & ((w == _REACHED) | (e <= self.E[o]))
+        idx = np.flatnonzero(stop)[pick[better]]
+        o = o[better]
+        self.x[o], self.p[o], self.E[o], self.why[o] = rows.x[idx], rows.p[idx], rows.E[idx], why[pick[better]]
+
+
+def _restart_poses(prob: _Problem, best: np.ndarray, noise: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Starts for a round of restarts: (P, nf) best poses so far -> (P·count, nf), radians.
+
+    Even starts perturb the problem's best pose (by ``noise`` (count, nf) normal, times
+    ``_RESTART_STEP``: a nearby basin); odd ones spread over the limits (``u`` (count, nf)
+    uniform in [0, 1)), within ±90° of rest (the poses a rig is usually asked for).
+    """
+    count = noise.shape[0]
+    lo, hi = np.maximum(prob.lo, -np.pi / 2), np.minimum(prob.hi, np.pi / 2)
+    spread = lo + (hi - lo) * u
+    local = best[:, None] + _RESTART_STEP * noise
+    starts = np.where((np.arange(count) % 2 == 0)[:, None], local, spread)
+    return np.clip(starts, prob.lo, prob.hi).reshape(-1, prob.lo.size)
+
+
+def _evaluate(prob: _Problem, run: _Settings, x: np.ndarray, target: np.ndarray, ref: np.ndarray) -> tuple:
+    """x (A, nf) -> x, frames, items (A, m, 3), weighted residuals (A, 3m), energy (A,), worst
+    squared miss of a checked item (A,)."""
+    chain = prob.chain
+    F = chain.frames(prob.theta(x))
+    p = chain.points(F)
+    diff = p - target
+    r = (diff * prob.sqrt_w[:, None] if prob.weighted else diff).reshape(len(x), -1)
+    E = np.einsum("ij,ij->i", r, r)
+    if run.lam:
+        E += run.lam * np.einsum("ij,ij->i", x - ref, x - ref)
+    sq = np.einsum("imc,imc->im", diff, diff)
+    gap = (sq if prob.checked is None else sq * prob.checked).max(axis=1)
+    return x, F, p, r, E, gap
+
+
+def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Best, report) -> None:
+    """Iterate bounded LM on ``rows`` until each is reached, stalls, or runs out of iterations or
+    time; fold the rows into ``best`` as they end (a reached row ends all rows of its problem)."""
     it = 0
-    while run.size:
-        x, F, p, r, E, gap = state
-        stop = gap <= tol2
-        if it == max_iters or stop.any():
-            retire(stop | (it == max_iters), np.where(stop, _REACHED, _MAX_ITERS)[stop | (it == max_iters)])
-            if not run.size:
+    while rows.owner.size:
+        stop = rows.gap <= run.tol2
+        if stop.any():
+            best.fold(rows, stop, _REACHED)
+            done = np.zeros(prob.B, dtype=bool)
+            done[rows.owner[stop]] = True
+            rows.take(~done[rows.owner])
+            if not rows.owner.size:
                 break
-            x, F, p, r, E, gap = state
-        if nf == 0:  # every joint is pinned: nothing can move
-            retire(np.ones(run.size, dtype=bool), _STATIONARY)
+        out_of = _MAX_ITERS if it == run.max_iters else _MAX_TIME if time.perf_counter() > run.deadline else None
+        if out_of is not None or prob.lo.size == 0:  # out of iterations or time, or nothing can move
+            run.timed_out |= out_of == _MAX_TIME
+            best.fold(rows, np.ones(rows.owner.size, dtype=bool), _STATIONARY if out_of is None else out_of)
             break
         it += 1
-        if lin is None:
-            Jt = chain.jacobian(F, p).reshape(len(x), nf, m3)  # per radian, rows weighted
-            g = (Jt @ r[..., None])[..., 0]
-            if lam:
-                g += lam * (x - ref)
-            hold = np.where(g > 0, x <= lo, x >= hi)  # at a limit and pushed outwards
-            move = None
-            gm = g
-            if hold.any():
-                move = ~hold
-                Jt = Jt * move[..., None]
-                gm = g * move
-            JJ = np.swapaxes(Jt, 1, 2) @ Jt if dual else Jt @ np.swapaxes(Jt, 1, 2)
-            lin = [Jt, g, gm, JJ, move]
-            if mu[0] < 0:
-                mu = _TAU * np.maximum(np.einsum("ifr,ifr->if", Jt, Jt).max(axis=1), 1e-300)
-        Jt, g, gm, JJ, move = lin
-        c = lam + mu
-        M = JJ + c[:, None, None] * eye
-        if not dual:
-            delta = -np.linalg.solve(M, gm[..., None])[..., 0]
-        elif lam:  # (JᵀJ + cI)⁻¹ via the small system, with the regulariser's pull split off
-            dm = x - ref if move is None else (x - ref) * move
-            rhs = r - (lam / c)[:, None] * (dm[:, None, :] @ Jt)[:, 0]
-            delta = -(Jt @ np.linalg.solve(M, rhs[..., None]))[..., 0] - (lam / c)[:, None] * dm
-        else:
-            delta = -(Jt @ np.linalg.solve(M, r[..., None]))[..., 0]
-        big = np.abs(delta).max(axis=1)
-        cap = big > _MAX_TURN
-        if cap.any():
-            delta[cap] *= (_MAX_TURN / big[cap])[:, None]
-        x_try = np.minimum(np.maximum(x + delta, lo), hi)
-        trial = evaluate(x_try, target)
-        E2 = trial[4]
-        accept = E2 < E
-        # Less damping after a success (Gauss-Newton near a solution), ever more after failures.
-        mu = mu * np.where(accept, _DOWN, nu)
-        nu = np.where(accept, 2.0, 2 * nu)
-        stalled = (accept & (E - E2 <= _FTOL * E)) | (big == 0) | (mu > _MU_MAX)
-        if accept.all():
-            state, lin = trial, None
-        elif accept.any():
-            back = ~accept  # usually few: copy their old rows into the trial arrays
-            for t, s in zip(trial, state, strict=True):
-                t[back] = s[back]
-            state = trial
-            lin = None
+        busy = np.zeros(prob.B, dtype=bool)
+        busy[rows.owner] = True
+        best.its += busy
+        stalled = _iterate(prob, run, rows)
         if report is not None:
-            out_x[run], out_E[run] = state[0], state[4]
-            report(it, prob.chain.structure.pose(prob.theta(out_x)).reshape(A, prob.n, 3), out_E)
-        stalled &= state[5] > tol2  # the reached ones are reported at the top of the loop
+            now = best.x.copy(), best.E.copy()
+            now[0][rows.owner], now[1][rows.owner] = rows.x, rows.E
+            report(it, prob.pose(now[0]), now[1])
+        stalled &= rows.gap > run.tol2  # the reached ones are reported at the top of the loop
         if stalled.any():
-            retire(stalled, _STATIONARY)
-    return out_x, out_p, out_E, out_it, out_why
+            best.fold(rows, stalled, _STATIONARY)
+            rows.take(~stalled)
 
 
-def _result(prob: _Problem, x, pts, energy, iterations, why) -> IKResult:
-    k = prob.k
+def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
+    """One LM iteration on every row: a bounded damped Gauss-Newton step, kept where it lowers E.
+    Returns the rows that stalled (no feasible step lowers E, or too little)."""
+    Jt = prob.chain.jacobian(rows.F, rows.p).reshape(rows.x.shape + (-1,))  # (A, nf, 3m) per radian
+    g = (Jt @ rows.r[..., None])[..., 0]
+    if run.lam:
+        g += run.lam * (rows.x - rows.ref)
+    if rows.scale[0] < 0:  # the first iteration: damping relative to the largest curvature
+        rows.scale = np.maximum(np.einsum("ifr,ifr->if", Jt, Jt).max(axis=1), 1e-300)
+        rows.mu = _TAU * rows.scale
+    x_try = np.minimum(np.maximum(rows.x + _box_step(prob, run, rows, Jt, g), prob.lo), prob.hi)
+    delta = x_try - rows.x
+    trial = _evaluate(prob, run, x_try, rows.target, rows.ref)
+    E, E2 = rows.E, trial[4]
+    lin = rows.r + np.einsum("if,ifr->ir", delta, Jt)  # the linear model's residual after the step
+    model = np.einsum("ir,ir->i", lin, lin)
+    if run.lam:
+        model += run.lam * np.einsum("if,if->i", x_try - rows.ref, x_try - rows.ref)
+    gain = (E - E2) / np.maximum(E - model, 1e-300)
+    accept = E2 < E
+    # Nielsen's update: less damping the better the model predicted the drop, ever more after failures.
+    down = np.maximum(_DOWN, 1 - (2 * np.clip(gain, 0.0, 1.0) - 1) ** 3)
+    rows.mu = np.where(accept, rows.mu * down, rows.mu * rows.nu)
+    rows.mu = np.maximum(rows.mu, _MU_MIN * rows.scale)
+    rows.nu = np.where(accept, 2.0, 2 * rows.nu)
+    stalled = (accept & (E - E2 <= _FTOL * E)) | ~delta.any(axis=1) | (rows.mu > _MU_MAX * rows.scale)
+    if run.patience is not None:
+        rows.slow = np.where(accept & (E - E2 > _SLOW * E), 0, rows.slow + 1)
+        stalled |= rows.slow >= run.patience
+    rows.accept(trial, accept)
+    return stalled
+
+
+def _box_step(prob: _Problem, run: _Settings, rows: _Rows, Jt: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The damped Gauss-Newton step inside the limits (A, nf), radians.
+
+    Joints at a limit and pushed outwards are held; a joint the step would carry past a limit
+    stops at it and the others are solved again with that move given, a few passes (an active set
+    for the step's model).  A step that would turn a joint more than ``_MAX_TURN`` is scaled down.
+    """
+    x, lo, hi = rows.x, prob.lo, prob.hi
+    fixed = np.where(g > 0, x <= lo, x >= hi)
+    moved = np.zeros_like(x)  # the fixed joints' steps: 0 for the held ones, to the limit for the stopped
+    c = run.lam + rows.mu
+    for _ in range(_PASSES):
+        delta = moved + _damped_step(Jt, rows.r, fixed, moved, x - rows.ref, c, run.lam)
+        x_try = x + delta
+        out = ~fixed & ((x_try < lo) | (x_try > hi))
+        if not out.any():
+            break
+        fixed |= out
+        moved = np.where(out, np.minimum(np.maximum(x_try, lo), hi) - x, moved)
+    big = np.abs(delta).max(axis=1)
+    cap = big > _MAX_TURN
+    if cap.any():
+        delta[cap] *= (_MAX_TURN / big[cap])[:, None]
+    return delta
+
+
+def _damped_step(Jt, r, fixed, moved, dx, c, lam) -> np.ndarray:
+    """Minimise ‖r + J·(moved + d)‖² + λ‖dx + d‖² + μ‖d‖² over d on the joints not ``fixed``.
+
+    Jt (A, nf, 3m) transposed Jacobian, r (A, 3m) residuals, fixed (A, nf) joints whose step is
+    ``moved`` (A, nf), dx (A, nf) the pose minus the regulariser's, c (A,) λ + μ.  Solves the
+    smaller of the nf² and (3m)² systems; returns d (A, nf), 0 on the fixed joints.
+    """
+    A, nf, m3 = Jt.shape
+    if fixed.any():
+        free = ~fixed
+        Jt, dx = Jt * free[..., None], dx * free
+        r = r + np.einsum("if,ifr->ir", moved, Jt)  # the residuals once the fixed joints have moved
+    if m3 < nf:  # (JᵀJ + cI)⁻¹ Jᵀ = Jᵀ (JJᵀ + cI)⁻¹, with the regulariser's pull split off
+        M = np.swapaxes(Jt, 1, 2) @ Jt + c[:, None, None] * np.eye(m3)
+        k = lam / c
+        if lam:
+            r = r - k[:, None] * np.einsum("if,ifr->ir", dx, Jt)
+        d = -np.einsum("ifr,ir->if", Jt, np.linalg.solve(M, r[..., None])[..., 0])
+        return d - k[:, None] * dx if lam else d
+    M = Jt @ np.swapaxes(Jt, 1, 2) + c[:, None, None] * np.eye(nf)
+    rhs = np.einsum("ifr,ir->if", Jt, r) + lam * dx
+    return -np.linalg.solve(M, rhs[..., None])[..., 0]
+
+
+def _result(prob: _Problem, best: _Best) -> IKResult:
+    k, pts = prob.k, best.p
     tips = pts[:, :k]
     residual = np.linalg.norm(tips - prob.target[:, :k], axis=-1)
     orientation_error = None
@@ -438,15 +578,13 @@ def _result(prob: _Problem, x, pts, energy, iterations, why) -> IKResult:
         else:
             cos = (np.einsum("bakc,bkca->bk", pts[:, k:].reshape(-1, 3, k, 3), o) - 1) / 2
         orientation_error = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-    # Clamp away the last ulp of the radian round trip so that the limits hold exactly.
-    angles = np.clip(prob.chain.structure.pose(prob.theta(x)).reshape(-1, prob.n, 3), *prob.limits)
     return IKResult(
-        angles=angles,
+        angles=prob.pose(best.x),
         tips=tips,
         residual=residual,
         orientation_error=orientation_error,
-        energy=energy,
-        iterations=iterations,
-        converged=why != _MAX_ITERS,
-        reason=_REASONS[why],
+        energy=best.E,
+        iterations=best.its,
+        converged=(best.why == _REACHED) | (best.why == _STATIONARY),
+        reason=_REASONS[best.why],
     )
