@@ -39,7 +39,7 @@ _MU_MAX = 1e20  # stalled: the damping grew so large (relative) that no step low
 _MAX_TURN = 0.7  # radians: a step is scaled down so that no joint turns more than this
 _FTOL = 1e-12  # stalled: an accepted step lowered E by less than this fraction of E
 _DOWN = 0.1  # least factor on the damping after a step the model predicted well
-_SLOW, _PATIENCE = 0.1, 5  # searching: give up after this many iterations in a row lowering E < 10%
+_SLOW, _PATIENCE = 0.25, 4  # searching: give up after this many iterations in a row lowering E < 25%
 _PASSES = 3  # active-set passes per step
 _ROUND = 8  # restarts tried at once (vectorised)
 _RESTART_STEP = 0.5  # radians: spread of the restarts around the best pose so far
@@ -492,7 +492,7 @@ def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
         g += run.lam * (rows.x - rows.ref)
     if rows.scale[0] < 0:  # the first iteration: damping relative to the largest curvature
         rows.scale = np.maximum(np.einsum("ifr,ifr->if", Jt, Jt).max(axis=1), 1e-300)
-        rows.mu = _TAU * rows.scale
+        rows.mu = np.minimum(_TAU * rows.scale, rows.E)  # close to a solution (a warm start): nearly Gauss-Newton
     x_try = np.minimum(np.maximum(rows.x + _box_step(prob, run, rows, Jt, g), prob.lo), prob.hi)
     delta = x_try - rows.x
     trial = _evaluate(prob, run, x_try, rows.target, rows.ref)
@@ -505,7 +505,7 @@ def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
     accept = E2 < E
     # Nielsen's update: less damping the better the model predicted the drop, ever more after failures.
     down = np.maximum(_DOWN, 1 - (2 * np.clip(gain, 0.0, 1.0) - 1) ** 3)
-    rows.mu = np.where(accept, rows.mu * down, rows.mu * rows.nu)
+    rows.mu = np.where(accept, np.minimum(rows.mu * down, E2), rows.mu * rows.nu)  # μ <= E: quadratic near a solution
     rows.mu = np.maximum(rows.mu, _MU_MIN * rows.scale)
     rows.nu = np.where(accept, 2.0, 2 * rows.nu)
     stalled = (accept & (E - E2 <= _FTOL * E)) | ~delta.any(axis=1) | (rows.mu > _MU_MAX * rows.scale)
