@@ -101,3 +101,10 @@ def limbed_tree(rng: np.random.Generator, n_bones: int = 20, n_limbs: int = 5) -
         if rng.random() < 0.3:
             lo[e, 2], hi[e, 2] = -np.inf, np.inf
     return kl.Skeleton(parent, rest, length, xzx_min=lo, xzx_max=hi), np.array(effectors)
+
+
+@st.composite
+def limbed_trees(draw, min_bones: int = 15, max_bones: int = 25) -> tuple[kl.Skeleton, np.ndarray]:
+    """:func:`limbed_tree` with five effectors: (skeleton, effectors (5,))."""
+    n = draw(st.integers(min_bones, max_bones))
+    return limbed_tree(np.random.default_rng(draw(st.integers(0, 2**32 - 1))), n)

@@ -5,13 +5,19 @@ Minimises, over poses inside the joint limits,
     E(a) = Σ_k w_k ‖tip_k(a) - x̂_k‖²  +  Σ_k v_k ‖o_k(a) - ô_k‖²  +  λ ‖rad(a - a₀)‖²
 
 (tip positions; optional orientations, a bone's x-axis direction or its whole frame, compared
-axis by axis; an optional pull towards the start pose ``a₀``, in radians).  Each iteration
-solves the damped Gauss–Newton system on the joints free to move (a joint at a limit and pushed
-outwards is held), caps the largest joint turn, clamps the step to the limits and keeps it when
-the energy drops (then the damping shrinks; otherwise it grows, ever faster).  A solve that
-stalls short of its targets (a local minimum, or a target out of reach) is retried from a few
-fixed pseudo-random poses and keeps the best.  :func:`solve_ik_batch` runs the same iteration on
-many problems at once, vectorised over the batch; problems drop out of the arrays as they finish.
+axis by axis; an optional pull towards the start pose ``a₀``, in radians).
+
+Each iteration takes the damped Gauss–Newton step inside the joint limits: joints at a limit and
+pushed outwards are held, a joint the step would carry past its limit stops there and the others
+are solved again (an active set; clamping the free step instead bends it away from the descent
+direction and stalls against the limits).  A step is kept when E drops; the damping then shrinks
+by how well the linear model predicted the drop, and never exceeds E (so that close to a
+solution the steps are Gauss–Newton's, converging quadratically); after a rejected step it grows,
+ever faster.  The first attempt starts from the start pose; an attempt that stops making
+progress short of its targets (a local minimum, or a target out of reach) gives way to rounds of
+restarts, tried several at once: half near the best pose so far, half spread over the limits.
+The best pose of a problem never reached is polished to convergence at the end.
+:func:`solve_ik_batch` runs the same on many problems at once, vectorised over the batch.
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ _DOWN = 0.1  # least factor on the damping after a step the model predicted well
 _SLOW, _PATIENCE = 0.25, 4  # searching: give up after this many iterations in a row lowering E < 25%
 _PASSES = 3  # active-set passes per step
 _ROUND = 8  # restarts tried at once (vectorised)
-_RESTART_STEP = 0.5  # radians: spread of the restarts around the best pose so far
+_RESTART_STEP = 1.0  # radians: spread of the restarts around the best pose so far
 _REACHED, _STATIONARY, _MAX_ITERS, _MAX_TIME = 0, 1, 2, 3
 _REASONS = np.array(["reached", "stationary", "max_iters", "max_time"])
 
@@ -56,11 +62,13 @@ class IKResult:
     residual           (k,) distance of each tip to its target (rig units)
     orientation_error  (k,) angle in degrees between each reached and wanted orientation, or None
     energy             E at the end (weighted, with the regulariser)
-    iterations         LM iterations taken, restarts included
-    converged          True unless the solver ran out of iterations
+    iterations         LM iterations taken, restarts included (a round of restarts run side by
+                       side counts once per iteration)
+    converged          True when it stopped "reached" or "stationary"
     reason             why it stopped: "reached" (every target within ``tol``), "stationary" (no
                        feasible step lowers E: the closest feasible pose found, e.g. for a target
-                       out of reach), "max_iters"
+                       out of reach), "max_iters" (the best attempt ran out of iterations),
+                       "max_time" (out of time: the best pose found so far)
     """
 
     angles: np.ndarray
@@ -85,7 +93,7 @@ def solve_ik(
     a0: ArrayLike | None = None,
     tol: float = 1e-6,
     max_iters: int = 100,
-    restarts: int = 16,
+    restarts: int = 32,
     max_time: float | None = None,
     callback: Callback | None = None,
 ) -> IKResult:
@@ -101,12 +109,17 @@ def solve_ik(
     orientation_weights  scalar or (k,) v_k >= 0 (0 = that bone's orientation is free)
     regularization       λ >= 0 on Σ (a - a₀)² in radians: prefer poses near the start
     a0                   (n, 3) or (3n,) start pose in degrees, clamped into the limits; default
-                         the skeleton's current pose
+                         the skeleton's current pose (a warm start: while dragging a target, pose
+                         the skeleton with the previous answer; repeated solves on one skeleton and
+                         set of bones reuse its prepared structure)
     tol                  done once every weighted tip is within ``tol`` of its target (rig units)
                          and every weighted orientation axis within ``tol`` of its goal
     max_iters            iteration cap per attempt
-    restarts             further attempts, from fixed pseudo-random poses inside the limits, when
-                         one stalls short of the targets; the best attempt is kept
+    restarts             further starts at most (fixed pseudo-random poses inside the limits, in
+                         rounds of 8 side by side) while the targets are not reached; the best is kept
+    max_time             seconds: past this, return the best pose so far (``reason == "max_time"``);
+                         checked once per iteration, so the overrun is about one iteration.  Default
+                         no limit
     callback             ``callback(iteration, angles (n, 3), energy)`` after every iteration of
                          the first attempt, and once more whenever a restart ends lower
     returns              :class:`IKResult`.  Unreachable targets end at the closest feasible pose
@@ -139,7 +152,7 @@ def solve_ik_batch(
     a0: ArrayLike | None = None,
     tol: float = 1e-6,
     max_iters: int = 100,
-    restarts: int = 16,
+    restarts: int = 32,
     max_time: float | None = None,
     callback: Callback | None = None,
 ) -> IKResult:
@@ -328,6 +341,8 @@ def _solve(prob: _Problem, regularization, tol, max_iters, restarts, max_time, r
         _levenberg_marquardt(prob, run, _Rows.start(prob, run, pending, best.x[pending]), best, None)
         if report is not None and (best.E < before).any():
             report(int(best.its.max()), prob.pose(best.x), best.E)
+    if run.timed_out:  # what isn't reached stopped for want of time, whatever its best attempt said
+        best.why[best.why != _REACHED] = _MAX_TIME
     return _result(prob, best)
 
 

@@ -1,0 +1,127 @@
+"""solve_ik on character-like trees with five effectors and joint limits: reach, warm starts,
+the time budget, and the closest feasible pose when the targets are out of reach."""
+
+import time
+
+import numpy as np
+from hypothesis import given, settings
+from scipy.optimize import least_squares
+from strategies import limbed_tree, limbed_trees
+
+import kinlab as kl
+
+
+def size(skel):
+    """The diagonal of the rest pose's bounding box."""
+    points = np.concatenate([kl.tails(skel), kl.tips(skel)])
+    return float(np.linalg.norm(np.ptp(points, axis=0)))
+
+
+def reachable(skel, bones, count, seed):
+    """Tips of random poses inside the limits and within ±90°: (count, k, 3), and the poses."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+    poses = rng.uniform(lo, hi, (count, *lo.shape))
+    return kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses)), poses
+
+
+def misses(skel, bones, targets, angles):
+    """Distance of each effector to its target, by FK of the returned angles: (..., k)."""
+    return np.linalg.norm(kl.tips(skel, bones, T=kl.forward_kinematics(skel, angles)) - targets, axis=-1)
+
+
+def inside(skel, angles):
+    return bool(((skel.xzx_min <= angles) & (angles <= skel.xzx_max)).all())
+
+
+@settings(max_examples=4, deadline=None)
+@given(limbed_trees())
+def test_reaches_reachable_targets_on_random_limbed_trees(tree):
+    skel, bones = tree
+    targets, _ = reachable(skel, bones, 12, seed=0)
+    res = kl.solve_ik_batch(skel, targets, bones)
+    assert inside(skel, res.angles)
+    miss = misses(skel, bones, targets, res.angles)
+    np.testing.assert_allclose(miss, res.residual, atol=1e-9)
+    reached = res.reason == "reached"
+    assert (miss[reached] <= 1e-6).all()
+    assert reached.mean() >= 11 / 12  # the solver reaches >= 99% over many rigs (benchmarks/bench_ik.py)
+
+
+def test_reaches_every_target_on_fixed_rigs_and_the_demo_character():
+    cases = [limbed_tree(np.random.default_rng(seed), n) for seed, n in [(1, 15), (2, 20), (3, 25)]]
+    cases.append((kl.demo_rig("character").skeleton, np.array([2, 5, 8, 11, 14])))  # head, hands, feet
+    for skel, bones in cases:
+        targets, _ = reachable(skel, bones, 10, seed=1)
+        res = kl.solve_ik_batch(skel, targets, bones)
+        assert (res.reason == "reached").all() and inside(skel, res.angles)
+        assert misses(skel, bones, targets, res.angles).max() <= 1e-6 * size(skel)
+
+
+def test_warm_starts_follow_a_drag_in_a_few_iterations():
+    skel, bones = limbed_tree(np.random.default_rng(4), 20)
+    _, (pose,) = reachable(skel, bones, 1, seed=2)
+    posed = skel.at(pose)
+    first = kl.solve_ik(posed, kl.tips(posed, bones), bones)
+    assert first.iterations == 0 and first.reason == "reached"  # the skeleton's pose is the first start
+    lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+    step = np.random.default_rng(5).normal(size=pose.shape) * (lo < hi)
+    iterations = []
+    for _ in range(10):  # the targets move about 1% of the rig's size per frame, along a feasible path
+        moved = np.clip(pose + step, lo, hi)
+        step *= 0.01 * size(skel) / np.abs(kl.tips(skel.at(moved), bones) - kl.tips(skel.at(pose), bones)).max()
+        pose = np.clip(pose + step, lo, hi)
+        targets = kl.tips(skel.at(pose), bones)
+        res = kl.solve_ik(posed, targets, bones)
+        assert res.reason == "reached" and inside(skel, res.angles)
+        iterations.append(res.iterations)
+        posed = posed.at(res.angles)
+    assert np.median(iterations) <= 4
+
+
+def out_of_reach(seed, n_bones, factor):
+    """Five targets out of reach: reachable ones moved ``factor`` times as far from the root."""
+    skel, bones = limbed_tree(np.random.default_rng(seed), n_bones)
+    root = kl.tails(skel)[0]
+    return skel, bones, root + factor * (reachable(skel, bones, 1, seed=3)[0][0] - root)
+
+
+def hard_problem():
+    """Far out of reach, on a 25-bone tree: every restart runs, then a long polish."""
+    return out_of_reach(6, 25, 3.0)
+
+
+def test_a_time_budget_returns_the_best_pose_so_far():
+    skel, bones, targets = hard_problem()
+    seen = []
+    t0 = time.perf_counter()
+    res = kl.solve_ik(skel, targets, bones, max_time=0.05, callback=lambda it, a, e: seen.append(e))
+    assert time.perf_counter() - t0 < 1.0
+    assert res.reason == "max_time" and not res.converged and inside(skel, res.angles)
+    energy = np.sum(misses(skel, bones, targets, res.angles) ** 2)
+    assert res.energy == min(seen) and np.isclose(energy, res.energy, rtol=1e-9)
+    none = kl.solve_ik(skel, targets, bones, max_time=0.0)  # no time at all: the start pose
+    assert none.reason == "max_time" and none.iterations == 0 and not none.angles.any()
+
+
+def test_unreachable_targets_end_at_scipys_best_bounded_optimum():
+    skel, bones, targets = out_of_reach(7, 15, 1.5)
+    res = kl.solve_ik(skel, targets, bones)
+    assert res.reason == "stationary" and inside(skel, res.angles)
+    lo, hi = skel.xzx_min.ravel(), skel.xzx_max.ravel()
+    free = lo < hi
+
+    def residual(x):
+        a = lo.copy()
+        a[free] = x
+        return (kl.tips(skel.at(a), bones) - targets).ravel()
+
+    def jacobian(x):
+        a = lo.copy()
+        a[free] = x
+        return kl.kinematics_jacobian(skel.at(a), bones)[:, free]
+
+    starts = reachable(skel, bones, 6, seed=4)[1].reshape(6, -1)[:, free]
+    fits = [least_squares(residual, x0, jac=jacobian, bounds=(lo[free], hi[free]), x_scale="jac") for x0 in starts]
+    best = 2 * min(fit.cost for fit in fits)
+    assert res.energy <= best * (1 + 1e-6)
