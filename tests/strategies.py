@@ -81,7 +81,7 @@ def limbed_tree(rng: np.random.Generator, n_bones: int = 20, n_limbs: int = 5) -
     rest = np.tile(np.eye(4), (n_bones, 1, 1))
     rest[0, :3, :3] = random_rotation(rng)
     for i in range(1, n_bones):
-        turn = kl.rotations.euler_angles_to_rotation([rng.uniform(-180, 180), rng.uniform(-60, 60), rng.uniform(-180, 180)])
+        turn = kl.rotations.euler_angles_to_rotation(rng.uniform([-180, -60, -180], [180, 60, 180]))
         up = rest[parent[i]]
         rest[i, :3, :3] = up[:3, :3] @ turn  # the x-axis turns by the middle angle
         rest[i, :3, 3] = up[:3, :3] @ [length[parent[i]], 0, 0] + up[:3, 3]

@@ -87,7 +87,8 @@ def out_of_reach(seed, n_bones, factor):
 
 
 def hard_problem():
-    """Far out of reach, on a 25-bone tree: every restart runs, then a long polish."""
+    """Far out of reach, on a 25-bone tree: every restart runs, then a long polish (a crawl along a
+    flat valley: scipy's least_squares takes thousands of evaluations too)."""
     return out_of_reach(6, 25, 3.0)
 
 
@@ -95,7 +96,7 @@ def test_a_time_budget_returns_the_best_pose_so_far():
     skel, bones, targets = hard_problem()
     seen = []
     t0 = time.perf_counter()
-    res = kl.solve_ik(skel, targets, bones, max_time=0.05, callback=lambda it, a, e: seen.append(e))
+    res = kl.solve_ik(skel, targets, bones, max_iters=10**6, max_time=0.05, callback=lambda it, a, e: seen.append(e))
     assert time.perf_counter() - t0 < 1.0
     assert res.reason == "max_time" and not res.converged and inside(skel, res.angles)
     energy = np.sum(misses(skel, bones, targets, res.angles) ** 2)

@@ -384,7 +384,8 @@ class _Rows:
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray) -> _Rows:
         target, ref = prob.target[owner], prob.x0[owner]
         A = owner.size
-        return cls(owner, target, ref, *_evaluate(prob, run, x, target, ref), np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A, dtype=np.int64))
+        point = _evaluate(prob, run, x, target, ref)
+        return cls(owner, target, ref, *point, np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A, np.int64))
 
     def take(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (a boolean mask)."""
@@ -564,7 +565,7 @@ def _damped_step(Jt, r, fixed, moved, dx, c, lam) -> np.ndarray:
     ``moved`` (A, nf), dx (A, nf) the pose minus the regulariser's, c (A,) λ + μ.  Solves the
     smaller of the nf² and (3m)² systems; returns d (A, nf), 0 on the fixed joints.
     """
-    A, nf, m3 = Jt.shape
+    nf, m3 = Jt.shape[1:]
     if fixed.any():
         free = ~fixed
         Jt, dx = Jt * free[..., None], dx * free
