@@ -1,11 +1,17 @@
-"""IK: a 10-bone chain of total length 1 with bend limits, 100 reachable targets, from rest."""
+"""IK: a 10-bone chain of total length 1 with bend limits, 100 reachable targets, from rest; and
+five effectors on character-like trees of 15-25 bones with course-like limits, cold and warm."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
-from _common import Section, Target, fmt_time, now, table
+from _common import ROOT, Section, Target, fmt_time, now, table
 
 import kinlab as kl
+
+sys.path.insert(0, str(ROOT / "tests"))  # the tests' random rigs (tests/strategies.py)
+from strategies import limbed_tree
 
 N_BONES = 10
 TWIST, BEND = 180.0, 60.0  # limits in degrees: twists θ1, θ3 in ±180, bend θ2 in ±60
@@ -126,7 +132,11 @@ def rtb_solve(skel: kl.Skeleton):
     return solve
 
 
-def run(quick: bool = False) -> Section:
+def run(quick: bool = False) -> list[Section]:
+    return [run_chain(quick), run_trees(quick)]
+
+
+def run_chain(quick: bool) -> Section:
     skel = chain()
     count = 20 if quick else 100
     X = targets(skel, count)
@@ -200,3 +210,145 @@ def run(quick: bool = False) -> Section:
     sec.targets.append(Target("solve_ik_batch ms per target", 1e3 * tb / B, "≤ 0.1", tb / B <= 1e-4))
     sec.targets.append(Target("solve_ik_batch success rate (%)", 100 * okb, "100", okb == 1.0))
     return sec
+
+
+# --- five effectors on limbed trees --------------------------------------------------------------
+
+
+def tree_rigs(count: int) -> list[tuple[str, kl.Skeleton, np.ndarray]]:
+    """``count`` random limbed trees of 15-25 bones (seeds 100, 101, ...) and the demo character
+    with its head, hands and feet."""
+    rigs = []
+    for seed in range(100, 100 + count):
+        rng = np.random.default_rng(seed)
+        skel, bones = limbed_tree(rng, int(rng.integers(15, 26)))
+        rigs.append((f"tree {seed}", skel, bones))
+    rigs.append(("demo character", kl.demo_rig("character").skeleton, np.array([2, 5, 8, 11, 14])))
+    return rigs
+
+
+def rig_size(skel: kl.Skeleton) -> float:
+    """The diagonal of the rest pose's bounding box (tails and tips)."""
+    return float(np.linalg.norm(np.ptp(np.concatenate([kl.tails(skel), kl.tips(skel)]), axis=0)))
+
+
+def feasible_poses(skel: kl.Skeleton, count: int, seed: int) -> np.ndarray:
+    """Uniform inside the joint limits and within ±90°: (count, n, 3) degrees."""
+    lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+    return np.random.default_rng(seed).uniform(lo, hi, (count, *lo.shape))
+
+
+def drag(skel: kl.Skeleton, bones: np.ndarray, pose: np.ndarray, steps: int, seed: int) -> np.ndarray:
+    """Targets along a feasible pose path whose tips move 1% of the rig's size per step: (steps, k, 3)."""
+    lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+    step = np.random.default_rng(seed).normal(size=pose.shape) * (lo < hi)
+    out = []
+    for _ in range(steps):
+        moved = kl.tips(skel.at(np.clip(pose + step, lo, hi)), bones) - kl.tips(skel.at(pose), bones)
+        step *= 0.01 * rig_size(skel) / np.abs(moved).max()
+        pose = np.clip(pose + step, lo, hi)
+        out.append(kl.tips(skel.at(pose), bones))
+    return np.array(out)
+
+
+def scipy_tree_solver(skel: kl.Skeleton, bones: np.ndarray):
+    """scipy's bounded least squares (trf) on the free angles, kinlab's analytic Jacobian."""
+    from scipy.optimize import least_squares
+
+    lo, hi = skel.xzx_min.ravel(), skel.xzx_max.ravel()
+    free = lo < hi
+
+    def solve(start: kl.Skeleton, x: np.ndarray) -> np.ndarray:
+        a = start.xzx.ravel().copy()
+
+        def pose(z):
+            a[free] = z
+            return skel.at(a)
+
+        fit = least_squares(
+            lambda z: (kl.tips(pose(z), bones) - x).ravel(),
+            a[free],
+            jac=lambda z: kl.kinematics_jacobian(pose(z), bones)[:, free],
+            bounds=(lo[free], hi[free]),
+            method="trf",
+            x_scale="jac",
+        )
+        a[free] = fit.x
+        return a.reshape(-1, 3)
+
+    return solve
+
+
+def kinlab_tree_solver(skel: kl.Skeleton, bones: np.ndarray):
+    return lambda start, x: kl.solve_ik(start, x, bones).angles
+
+
+def run_trees(quick: bool) -> Section:
+    n_rigs, n_targets, n_drags, n_scipy = (3, 10, 2, 2) if quick else (10, 40, 5, 6)
+    rigs = tree_rigs(n_rigs)
+    sec = Section(
+        f"Inverse kinematics: five effectors on {n_rigs} limbed trees of 15-25 bones and the demo character"
+        + (" (quick)" if quick else "")
+    )
+    names = {"kinlab solve_ik (defaults)": kinlab_tree_solver, "scipy least_squares(trf, bounds)": scipy_tree_solver}
+    stats = {name: {"ok": [], "cold": [], "warm": [], "warm_ok": []} for name in names}
+    for _, skel, bones in rigs:
+        size = rig_size(skel)
+        poses = feasible_poses(skel, n_targets, seed=0)
+        targets = kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses))
+        for name, make in names.items():
+            solve, st = make(skel, bones), stats[name]
+            count = n_targets if name.startswith("kinlab") else n_scipy  # scipy is slow: fewer targets
+            for x in targets[:count]:  # cold: from the rest pose
+                t0 = now()
+                a = solve(skel, x)
+                st["cold"].append(now() - t0)
+                st["ok"].append(_reached(skel, bones, a, x, size))
+            for d in range(n_drags if name.startswith("kinlab") else 1):  # warm: follow a drag
+                start = skel.at(poses[d])
+                for x in drag(skel, bones, poses[d], 10, seed=d):
+                    t0 = now()
+                    a = solve(start, x)
+                    st["warm"].append(now() - t0)
+                    st["warm_ok"].append(_reached(skel, bones, a, x, size))
+                    start = start.at(a)
+    rows = []
+    for name, st in stats.items():
+        cold, warm = np.array(st["cold"]), np.array(st["warm"])
+        rows.append(
+            [
+                name,
+                f"{100 * np.mean(st['ok']):.1f}% of {len(cold)}",
+                fmt_time(np.median(cold)),
+                fmt_time(np.percentile(cold, 95)),
+                f"{100 * np.mean(st['warm_ok']):.0f}% of {len(warm)}",
+                fmt_time(np.median(warm)),
+            ]
+        )
+    sec.body.append(
+        "Rigs: `limbed_tree` of tests/strategies.py (seeds 100-"
+        f"{99 + n_rigs}: a spine and four limbs, hinges, turntables, ball joints and pinned bones with limits "
+        "like the course rigs', some free twists), and the demo character (head, hands, feet). Targets: the "
+        "effector tips of random poses inside the limits and within ±90° (seed 0). Success: every effector within "
+        "1e-6 of the rig's size (its rest bounding-box diagonal) and the angles inside the limits, judged by "
+        "kinlab's FK of the returned angles. Cold: from the rest pose. Warm: each solve starts from the previous "
+        "answer while the targets follow a feasible pose path, their tips moving 1% of the rig's size per step "
+        f"(10 steps, {n_drags} paths per rig for kinlab, 1 for scipy). scipy solves the first {n_scipy} targets "
+        "of each rig only (it is slow); both in this one run."
+    )
+    sec.body.append(table(["method", "cold success", "cold median", "cold p95", "warm success", "warm median"], rows))
+    k, sp = stats["kinlab solve_ik (defaults)"], stats["scipy least_squares(trf, bounds)"]
+    ok, med, p95, wmed = np.mean(k["ok"]), np.median(k["cold"]), np.percentile(k["cold"], 95), np.median(k["warm"])
+    sec.targets.append(Target("five effectors: solve_ik success rate (%)", 100 * ok, "≥ 99", ok >= 0.99))
+    sec.targets.append(Target("five effectors: solve_ik cold median (ms)", 1e3 * med, "≤ 3", med <= 3e-3))
+    sec.targets.append(Target("five effectors: solve_ik cold p95 (ms)", 1e3 * p95, "≤ 15", p95 <= 15e-3))
+    sec.targets.append(Target("five effectors: solve_ik warm median (ms)", 1e3 * wmed, "≤ 1", wmed <= 1e-3))
+    r = np.median(sp["cold"]) / med
+    sec.targets.append(Target("five effectors: scipy cold median / solve_ik cold median", r, "> 1", r > 1))
+    return sec
+
+
+def _reached(skel: kl.Skeleton, bones: np.ndarray, a: np.ndarray, x: np.ndarray, size: float) -> bool:
+    a = np.asarray(a, float).reshape(skel.n_bones, 3)
+    inside = bool(np.all(a >= skel.xzx_min - 1e-9) and np.all(a <= skel.xzx_max + 1e-9))
+    return inside and float(np.linalg.norm(kl.tips(skel.at(a), bones) - x, axis=-1).max()) <= 1e-6 * size

@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> None:
     sections = []
     for name in args.only:
         print(f"running {name} ...", file=sys.stderr, flush=True)
-        sections.append(SUITES[name].run(quick=args.quick))
+        done = SUITES[name].run(quick=args.quick)  # a Section, or a list of them
+        sections.extend(done if isinstance(done, list) else [done])
     targets = [t for s in sections for t in s.targets]
     met = sum(t.met for t in targets)
     text = "\n\n".join(
