@@ -8,6 +8,7 @@ import numpy as np
 from _common import Section, Target, compare, fmt_time, table
 
 import kinlab as kl
+from kinlab._frames import engine
 
 
 def chain(n: int, rng: np.random.Generator) -> kl.Skeleton:
@@ -150,7 +151,7 @@ def run(quick: bool = False) -> Section:
     notes = []
     for label, skel in [("100-bone chain", chain(100, rng)), ("1,000-bone random tree", random_tree(1000, rng))]:
         n = skel.n_bones
-        depth = len(kl.kinematics._plan(skel).levels) + 1
+        depth = int(engine(skel).depth.max()) + 1
         a = rng.uniform(-90, 90, (n, 3))
         batch = rng.uniform(-90, 90, (100 if quick else 1000, n, 3))
         rest, rest_inv = skel.rest_T, kl.rotations.rigid_inverse(skel.rest_T)

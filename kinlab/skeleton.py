@@ -70,7 +70,7 @@ class Skeleton:
     """
 
     __slots__ = (
-        "_fk_plan",
+        "_frames",
         "_xzx",
         "length",
         "names",
@@ -146,7 +146,7 @@ class Skeleton:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "names", tuple(names))
-        object.__setattr__(self, "_fk_plan", None)  # kinematics' cached per-structure plan
+        object.__setattr__(self, "_frames", None)  # the joint-frame engine's per-structure cache
         self.xzx = np.zeros((n, 3)) if xzx is None else xzx
 
     def __setattr__(self, name: str, value: object) -> None:

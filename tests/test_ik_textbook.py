@@ -186,12 +186,12 @@ def test_joint_frames_by_level_and_by_jumps_match_recursion(skel, seed):
     jumping (one pose): each bone's last joint frame is its posed ``T · rest_T``."""
     from reference import recursive_fk
 
-    from kinlab.ik.jacobian import _BATCH_LEVELS, _Chain, _tip_items
+    from kinlab._frames import Chain, engine, tip_items
 
     n = skel.n_bones
     bones = np.arange(n)
-    chain = _Chain(skel, bones, _tip_items(skel, bones))
-    poses = np.random.default_rng(seed).uniform(-180, 180, (_BATCH_LEVELS, n, 3))
+    chain = engine(skel).chain(bones, tip_items(skel, bones))
+    poses = np.random.default_rng(seed).uniform(-180, 180, (Chain.BATCH_LEVELS, n, 3))
     theta = chain.structure.theta(poses.reshape(len(poses), 3 * n))
     by_level = chain.frames(theta)
     for p in (0, len(poses) - 1):

@@ -92,19 +92,19 @@ def test_long_chain_and_big_tree():
 @given(posed_tree(max_bones=30))
 def test_both_composition_schedules_match_recursion(skel):
     # forward_kinematics picks levels or pointer jumping by cost; force each and compare.
-    from kinlab.kinematics import _Plan
+    from kinlab._frames import BonePlan
 
     rng = np.random.default_rng(4)
     poses = rng.uniform(-180, 180, (3, skel.n_bones, 3))
     ref = np.array([recursive_fk(skel.parent, skel.rest_T, p) for p in poses])
-    default = _Plan.STEP_COST
+    default = BonePlan.STEP_COST
     try:
         for step_cost in (0, 10**9):  # 0: fewest products (levels); huge: fewest steps (jumps)
-            _Plan.STEP_COST = step_cost
+            BonePlan.STEP_COST = step_cost
             np.testing.assert_allclose(kl.forward_kinematics(skel, poses), ref, atol=1e-10)
             np.testing.assert_allclose(kl.forward_kinematics(skel.at(poses[1])), ref[1], atol=1e-10)
     finally:
-        _Plan.STEP_COST = default
+        BonePlan.STEP_COST = default
 
 
 def test_too_many_pose_axes():

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._frames import engine, tip_items
 from .._validate import as_array, as_index_array
 from ..errors import KinlabTypeError, KinlabValueError, ShapeError
 from ..rig import Rig
 from ..skeleton import Skeleton
-from .jacobian import _chain, _structure, _tip_items
 
 __all__ = ["IKResult", "solve_ik", "solve_ik_batch"]
 
@@ -204,7 +204,7 @@ class _Problem:
             w = as_array(weights, "weights", (k,))
             _nonneg(w, "weights")
 
-        items = [(_tip_items(skeleton, bones), w, x)]  # (local (k, 4), weights (k,), targets (B, k, 3))
+        items = [(tip_items(skeleton, bones), w, x)]  # (local (k, 4), weights (k,), targets (B, k, 3))
         self.orientation = None
         if orientations is not None:
             o = as_array(orientations, "orientations", ("...",))
@@ -260,9 +260,9 @@ class _Problem:
                 want = f"({n}, 3) or ({3 * n},)" + (f" or ({B}, {n}, 3)" if batched else "")
                 raise ShapeError(f"a0: expected shape {want}, got {a.shape}")
         lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
-        st = _structure(skeleton)
+        st = engine(skeleton).joints
         free_q = st.free_q
-        self.chain = _chain(skeleton, item_bone, local, True, self.sqrt_w if self.weighted else None)
+        self.chain = engine(skeleton).chain(item_bone, local, True, self.sqrt_w if self.weighted else None)
         theta0 = np.broadcast_to(st.theta(np.clip(start, lo, hi)), (B, 3 * n))
         self.limits = skeleton.xzx_min, skeleton.xzx_max
         self.all_free = free_q.size == 3 * n

@@ -14,10 +14,10 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._frames import DEG, engine, tip_items
 from .._validate import as_array, as_index_array
 from ..errors import KinlabValueError, ShapeError
 from ..skeleton import Skeleton
-from .jacobian import _DEG, _Chain, _tip_items
 
 __all__ = [
     "MAX_HALVINGS",
@@ -54,7 +54,7 @@ def end_effectors_objective_and_gradient(
     if goal.size != 3 * b.size:
         raise ShapeError(f"xb0: expected {3 * b.size} coordinates (3 per bone in b), got shape {goal.shape}")
     goal = goal.reshape(b.size, 3)
-    chain = _Chain(skeleton, b, _tip_items(skeleton, b))
+    chain = engine(skeleton).chain(b, tip_items(skeleton, b))
     n = skeleton.n_bones
     lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
 
@@ -84,7 +84,7 @@ def end_effectors_objective_and_gradient(
     def grad_f(a: np.ndarray) -> np.ndarray:
         F, x = posed(a)
         Jt = chain.jacobian(F, x)  # (3n, k, 3) per radian
-        return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * _DEG
+        return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * DEG
 
     def proj_z(a: np.ndarray) -> np.ndarray:
         return np.clip(pose(a), lo, hi)
