@@ -31,7 +31,7 @@ from kinlab.grading import (
 from kinlab.grading.batch import grade_batch
 from kinlab.grading.bundle import make_autograder_zip
 from kinlab.grading.compare import compare_arrays, judge
-from kinlab.grading.grader import _job, _reference, load_cases
+from kinlab.grading.grader import load_cases, reference, sandbox_job
 from kinlab.grading.runner import _as_array, _as_number, call_case
 from kinlab.grading.sandbox import Sandbox
 from kinlab.grading.template import make_notebook, make_template
@@ -77,11 +77,11 @@ def test_stored_reference_outputs_are_what_kinlab_computes_from_the_stored_input
         inputs, expected = load_cases(assignment, hidden)
         for spec in assignment.functions.values():
             cases = [c for c in spec.cases if c.hidden == hidden]
-            job = _job(spec, assignment, cases)
+            job = sandbox_job(spec, assignment, cases)
             for case in cases:
-                got = call_case(_reference(spec.name), job, inputs[case.key], _reference)
+                got = call_case(reference(spec.name), job, inputs[case.key], reference)
                 assert got["error"] is None, got["error"]
-                assert judge(spec, case, inputs[case.key], expected[case.key], got["outputs"], _reference) is None
+                assert judge(spec, case, inputs[case.key], expected[case.key], got["outputs"], reference) is None
                 for k, v in expected[case.key].items():
                     np.testing.assert_allclose(got["outputs"][k], v, rtol=1e-9, atol=1e-12, err_msg=case.key)
 
@@ -160,7 +160,7 @@ def test_line_search_judged_by_the_spec_properties(assignment):
     assert want > 0 and want < float(inputs[case.key]["max_step"])
 
     def verdict(sigma):
-        return judge(spec, case, inputs[case.key], expected[case.key], {"value": np.array(sigma)}, _reference)
+        return judge(spec, case, inputs[case.key], expected[case.key], {"value": np.array(sigma)}, reference)
 
     assert verdict(want) is None
     assert "max_step·2^-k" in verdict(want * 0.75)
@@ -169,7 +169,7 @@ def test_line_search_judged_by_the_spec_properties(assignment):
     uphill = spec.cases[2]
     assert float(expected[uphill.key]["value"]) == 0.0
     got = {"value": np.array(float(inputs[uphill.key]["max_step"]))}
-    assert "does not lower f" in judge(spec, uphill, inputs[uphill.key], expected[uphill.key], got, _reference)
+    assert "does not lower f" in judge(spec, uphill, inputs[uphill.key], expected[uphill.key], got, reference)
 
 
 # --------------------------------------------------------------------------- submissions

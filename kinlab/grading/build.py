@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .cases import build_inputs
-from .grader import _job, _reference
+from .grader import reference, sandbox_job
 from .runner import call_case
 from .spec import Assignment, SpecError
 from .template import make_notebook, make_template
@@ -47,10 +47,10 @@ def built_files(assignment: Assignment) -> dict[Path, bytes]:
         cases, expected = {}, {}
         for spec in assignment.functions.values():
             chosen = [c for c in spec.cases if c.hidden == hidden]
-            job = _job(spec, assignment, chosen)
+            job = sandbox_job(spec, assignment, chosen)
             for case in chosen:
                 inputs = build_inputs(spec, case)
-                res = call_case(_reference(spec.reference.removeprefix("kinlab.")), job, inputs, _reference)
+                res = call_case(reference(spec.reference.removeprefix("kinlab.")), job, inputs, reference)
                 if res["error"]:
                     raise SpecError(f"[functions.{spec.name}] case {case.name!r}: the reference raised\n{res['error']}")
                 cases.update({f"{case.key}::{k}": v for k, v in inputs.items()})

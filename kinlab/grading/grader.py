@@ -49,11 +49,11 @@ def load_cases(assignment: Assignment, hidden: bool) -> tuple[dict, dict]:
     return out[0], out[1]
 
 
-def _reference(name: str) -> Callable:
+def reference(name: str) -> Callable:
     return resolve(f"kinlab.{name}")[2]
 
 
-def _job(spec: FunctionSpec, assignment: Assignment, cases: list[Case]) -> dict[str, Any]:
+def sandbox_job(spec: FunctionSpec, assignment: Assignment, cases: list[Case]) -> dict[str, Any]:
     return {
         "function": spec.name,
         "args": list(spec.args),
@@ -137,7 +137,7 @@ def grade_submission(
                     wall=spec.time_limit, import_wall=assignment.import_time_limit, cpu=spec.time_limit,
                     memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
                 )  # fmt: skip
-                child = sandbox.run(_job(spec, assignment, cases), {c.key: inputs[c.key] for c in cases},
+                child = sandbox.run(sandbox_job(spec, assignment, cases), {c.key: inputs[c.key] for c in cases},
                                     submission.chunks, limits)  # fmt: skip
                 if child.phase == "import":
                     import_failure = child
@@ -184,7 +184,7 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
         elif status["error"]:
             lines.append(f"It raised an error:\n{_indent(status['error'])}")
         else:
-            msg = judge(spec, case, inputs[case.key], expected[case.key], files.get(f"{i}.npz", {}), _reference)
+            msg = judge(spec, case, inputs[case.key], expected[case.key], files.get(f"{i}.npz", {}), reference)
             passed = msg is None
             lines.append("Passed." if passed else f"Wrong result:\n{_indent(msg)}")
         if spec.calls and status is not None and not status["error"] and not forbidden:
@@ -204,7 +204,7 @@ def _cascade_line(spec, case, i, child, inputs, expected) -> str:
     if status["error"]:
         last = status["error"].strip().splitlines()[-1]
         return f"{head}, it raises {last})"
-    msg = judge(spec, case, inputs[case.key], expected[case.key], child.files.get(f"cascade-{i}.npz", {}), _reference)
+    msg = judge(spec, case, inputs[case.key], expected[case.key], child.files.get(f"cascade-{i}.npz", {}), reference)
     return f"{head}, it passes too.)" if msg is None else f"{head}, it fails: {msg.splitlines()[0]})"
 
 

@@ -83,7 +83,7 @@ def _configure_offscreen() -> None:
 _IMPORT_LOCK = threading.Lock()
 
 
-def _pyvista() -> Any:
+def import_pyvista() -> Any:
     """pyvista, imported once under a lock: its lazily loaded attributes are not safe to resolve
     from two render threads at once (two widgets made in quick succession)."""
     with _IMPORT_LOCK:
@@ -217,7 +217,7 @@ class Scene:
         opacity: float | None = None,
         cell_owned: bool = True,
     ) -> None:
-        pv = _pyvista()
+        pv = import_pyvista()
         if shading not in ("smooth", "flat"):
             raise KinlabValueError(f"shading: expected 'smooth' or 'flat', got {shading!r}")
         self.rig = rig
@@ -453,7 +453,7 @@ class Scene:
         if key_t:
             Tk = forward_kinematics(self.skel, animation.sample(np.array(key_t)))
             # a fresh point set: the number of keys can change when keys are edited
-            self.data["keys"].copy_from(_pyvista().PolyData(tips(self.skel, self._paths, T=Tk).reshape(-1, 3)))
+            self.data["keys"].copy_from(import_pyvista().PolyData(tips(self.skel, self._paths, T=Tk).reshape(-1, 3)))
 
     def _overlay(self, actors: list[Any]) -> None:
         from vtkmodules.vtkRenderingCore import vtkLight, vtkRenderer

@@ -25,7 +25,7 @@ from ..ik.textbook import end_effectors_objective_and_gradient, projected_gradie
 from ..kinematics import tips
 from ..rig import Rig
 from ..weights import automatic_weights
-from .viz import Scene, _pyvista, own_by_cell
+from .viz import Scene, import_pyvista, own_by_cell
 
 __all__ = ["IKWidget", "PoseWidget", "RenderThread", "TimelineWidget", "WeightsWidget"]
 
@@ -153,7 +153,7 @@ class _RigView(W.VBox):
             raise KinlabError(f"rig: expected a kinlab.Rig, got {type(rig).__name__}")
         self.rig = rig
         self.status = W.HTML("")
-        _pyvista()  # import it here, before any render thread needs it
+        import_pyvista()  # import it here, before any render thread needs it
         self._views: list[tuple[W.Image, RenderThread]] = []
         self.image, self.renderer = self._add_view(size, scene_options)
         super().__init__()
