@@ -60,7 +60,7 @@ class Animation:
         times, values = as_keyframes(keys, name)
         if values.shape[1:] != (3,):
             raise KeyframeError(f"{name}: expected (3,) Euler angles per key, got values of shape {values.shape[1:]}")
-        return times, values
+        return _frozen(times, values)
 
     @property
     def bones(self) -> list[int]:
@@ -98,7 +98,7 @@ class Animation:
         keys = {float(k): v for k, v in self.keys(bone)}
         keys[t] = value
         times = np.array(sorted(keys))
-        self._tracks[bone] = (times, np.array([keys[k] for k in times]))
+        self._tracks[bone] = _frozen(times, np.array([keys[k] for k in times]))
 
     def remove_key(self, bone: int, t: float) -> None:
         """Remove ``bone``'s key at time ``t``; the track goes when its last key does."""
@@ -110,7 +110,7 @@ class Animation:
         keep = np.ones(len(times), bool)
         keep[hit[0]] = False
         if keep.any():
-            self._tracks[bone] = (times[keep], values[keep])
+            self._tracks[bone] = _frozen(times[keep], values[keep])
         else:
             del self._tracks[bone]
 
@@ -151,8 +151,18 @@ class Animation:
         settings.update(changes)
         return Animation(self.n_bones, dict(self._tracks), **settings)
 
+    __copy__ = copy  # a plain shallow copy would share the tracks: set_key on it would change both
+
     def __repr__(self) -> str:
         return (
             f"Animation({len(self._tracks)} tracks, {self.n_keys} keys, t in [{self.start:g}, {self.end:g}], "
             f"{self.interpolation}{', loop' if self.loop else ''})"
         )
+
+
+def _frozen(times: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only copies of a track: copies of an Animation share their tracks, so no one may write them."""
+    times, values = times.copy(), values.copy()
+    times.setflags(write=False)
+    values.setflags(write=False)
+    return times, values

@@ -78,6 +78,27 @@ class Rig:
             return dual_quaternion_skinning(self.vertices, self.skeleton, T, self.weights, check=False)
         raise KinlabValueError(f"method: expected 'lbs' or 'dqs', got {method!r}")
 
+    def copy(self) -> Rig:
+        """An independent copy: its own pose, mesh, weights, animation and IK bones (the
+        skeleton's read-only structure is shared)."""
+        new = object.__new__(Rig)
+        new.__dict__.update(self.__dict__)
+        new.skeleton = self.skeleton.copy()
+        for name in ("vertices", "faces", "weights"):
+            value = getattr(self, name)
+            setattr(new, name, None if value is None else value.copy())
+        new.animation = self.animation.copy()
+        new.ik_bones = list(self.ik_bones)
+        return new
+
+    __copy__ = copy
+
     def __repr__(self) -> str:
-        mesh = f"{len(self.vertices)} vertices, {len(self.faces)} faces" if self.faces is not None else "no mesh"
-        return f"Rig({self.name!r}: {self.skeleton.n_bones} bones, {mesh}, {self.animation.n_keys} keys)"
+        mesh = f"{len(self.vertices)} vertices" if self.vertices is not None else "no mesh"
+        if self.faces is not None:
+            mesh += f", {len(self.faces)} faces"
+        if self.weights is not None:
+            mesh += ", weights"
+        anim = f"animation of {len(self.animation.bones)} tracks, {self.animation.n_keys} keys"
+        ik = f"; ik_bones {self.ik_bones}" if self.ik_bones else ""
+        return f"Rig({self.name!r}: {self.skeleton!r}; {mesh}; {anim}{ik})"

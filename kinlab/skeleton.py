@@ -18,6 +18,9 @@ from .rotations import axis_rotation, is_rigid
 __all__ = ["Skeleton", "copy_skeleton_at", "rest_transform"]
 
 
+_NAMES_SHOWN = 6  # bone names listed by repr
+
+
 def rest_transform(tail: ArrayLike, tip: ArrayLike, twist: float = 0.0, up: ArrayLike | None = None) -> np.ndarray:
     """Canonical-to-rest transform of a bone from ``tail`` to ``tip``.
 
@@ -67,6 +70,7 @@ class Skeleton:
 
     The structure (everything but ``xzx``) is read-only once built; ``xzx`` may be reassigned
     and is validated when it is.  ``order`` is a topological order (parents first).
+    Copies (:meth:`copy`, ``copy.copy``, ``copy.deepcopy``, pickle) each have their own pose.
     """
 
     __slots__ = (
@@ -181,18 +185,29 @@ class Skeleton:
         return self.n_bones
 
     def __repr__(self) -> str:
-        roots = int((self.parent < 0).sum())
-        posed = "rest pose" if not self._xzx.any() else "posed"
-        plural = "s" * (roots != 1)
-        return f"Skeleton({self.n_bones} bones, {roots} root{plural}, {self.n_weights} weight columns, {posed})"
+        n, roots = self.n_bones, int((self.parent < 0).sum())
+        shown = ", ".join(self.names[:_NAMES_SHOWN]) + (f", … (+{n - _NAMES_SHOWN} more)" if n > _NAMES_SHOWN else "")
+        pose = "posed" if self._xzx.any() else "at rest"
+        return (
+            f"Skeleton({n} bone{'s' * (n != 1)}: {shown}; {roots} root{'s' * (roots != 1)}, "
+            f"{self.n_weights} weight columns, {pose})"
+        )
 
     def copy(self) -> Skeleton:
-        """A copy (structure shared, it is read-only; pose copied)."""
+        """A copy with its own pose; the structure (read-only) and its cached analysis are shared."""
         new = object.__new__(Skeleton)
         for name in self.__slots__:
             object.__setattr__(new, name, getattr(self, name))
         object.__setattr__(new, "_xzx", self._xzx.copy())
         return new
+
+    __copy__ = copy
+
+    def __reduce__(self) -> tuple:
+        # Pickles and deep copies go through the constructor: the structure is validated again,
+        # read-only again, and the cached analysis (never pickled) is rebuilt on first use.
+        structure = (self.parent, self.rest_T, self.length, self.weight_index, self._xzx, self.xzx_min, self.xzx_max)
+        return Skeleton, (*structure, self.names)
 
     def at(self, a: ArrayLike) -> Skeleton:
         """A copy posed at ``a``: a ``(3n,)`` stacked pose or ``(n, 3)`` angles in degrees."""

@@ -28,7 +28,7 @@ def test_defaults_and_repr():
     np.testing.assert_array_equal(s.xzx, 0)
     assert np.isinf(s.xzx_min).all() and np.isinf(s.xzx_max).all()
     assert s.names == ("bone0", "bone1", "bone2")
-    assert repr(s) == "Skeleton(3 bones, 1 root, 3 weight columns, rest pose)"
+    assert repr(s) == "Skeleton(3 bones: bone0, bone1, bone2; 1 root, 3 weight columns, at rest)"
     assert s.rest_T.shape == (3, 4, 4)
 
 
