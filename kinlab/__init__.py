@@ -1,10 +1,13 @@
 """kinlab: character animation and kinematics for teaching.
 
-Angles are in degrees everywhere.  Conventions (twist-bend-twist Euler angles, canonical bones
-along +x, forward kinematics, skinning, Catmull-Rom keys) follow the course's SPEC.
+Angles are in degrees everywhere.  The conventions (twist-bend-twist Euler angles, canonical bones
+along +x, forward kinematics, skinning, Catmull-Rom keys) are the course's, stated in each
+module's docstring.
 """
 
 from __future__ import annotations
+
+from types import ModuleType
 
 from .animation import INTERPOLATIONS, Animation
 from .errors import (
@@ -30,7 +33,15 @@ from .ik import (
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .rig import Rig
 from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
-from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
+from .rotations import (
+    axis_rotation,
+    euler_angles_to_rotation,
+    euler_angles_to_transform,
+    is_rigid,
+    quaternion_to_rotation,
+    rigid_inverse,
+    rotation_to_quaternion,
+)
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
     check_weights,
@@ -41,13 +52,18 @@ from .skinning import (
     stack_transforms,
 )
 from .splines import (
+    Keyframes,
+    as_keyframes,
     catmull_rom_interpolation,
+    catmull_rom_tangents,
     ease_in,
     ease_in_out,
     ease_out,
+    hermite_interpolation,
     linear_interpolation,
     smoothstep,
     tcb_interpolation,
+    tcb_tangents,
 )
 from .weights import automatic_weights, bone_columns, cotangent_laplacian, normalize, paint, prune, smooth
 
@@ -67,9 +83,18 @@ def __getattr__(name: str):
     if name in _LAZY:
         import importlib
 
-        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        try:
+            module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        except ImportError as exc:
+            raise ImportError(f"kinlab.{name} needs the jupyter extra (pip install 'kinlab[jupyter]'): {exc}") from exc
         return module if _LAZY[name].endswith("." + name) else getattr(module, name)
     raise AttributeError(f"module 'kinlab' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # The public names (the lazy ones too) and the submodules; not helpers such as `annotations`.
+    modules = {n for n, v in globals().items() if isinstance(v, ModuleType) and not n.startswith("_")}
+    return sorted(set(__all__) | modules)
 
 
 __all__ = [
@@ -79,13 +104,14 @@ __all__ = [
     "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
     # rotations, skeletons, forward kinematics
     "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
-    "Skeleton", "rest_transform", "copy_skeleton_at",
-    "forward_kinematics", "transformed_tips", "tips", "tails",
+    "is_rigid", "rigid_inverse", "rotation_to_quaternion", "quaternion_to_rotation",
+    "Skeleton", "rest_transform", "forward_kinematics", "tips", "tails",
     # skinning
     "rigid_skinning", "linear_blend_skinning", "dual_quaternion_skinning", "lbs_matrix",
     "stack_transforms", "check_weights",
     # keyframes
-    "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation",
+    "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation", "hermite_interpolation",
+    "catmull_rom_tangents", "tcb_tangents", "as_keyframes", "Keyframes",
     "ease_in", "ease_out", "ease_in_out", "smoothstep", "Animation", "INTERPOLATIONS",
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
@@ -95,4 +121,10 @@ __all__ = [
     "solve_ik", "solve_ik_batch", "IKResult",
     # skinning weights
     "automatic_weights", "bone_columns", "cotangent_laplacian", "normalize", "prune", "smooth", "paint",
+    # the course assignment's names for the above: transformed_tips(s, b) = tips(s, b).ravel(),
+    # copy_skeleton_at(s, a) = s.at(a)
+    "transformed_tips", "copy_skeleton_at",
+    # notebook layer, loaded on first use (needs the jupyter extra)
+    "viz", "widgets", "Scene", "render_animation",
+    "PoseWidget", "TimelineWidget", "IKWidget", "WeightsWidget",
 ]  # fmt: skip

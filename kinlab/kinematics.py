@@ -59,7 +59,9 @@ def _bone_points(skeleton: Skeleton, b: np.ndarray, along: np.ndarray, T: np.nda
 
 
 def transformed_tips(skeleton: Skeleton, b: ArrayLike) -> np.ndarray:
-    """Posed tip positions of bones ``b``.
+    """Posed tip positions of bones ``b``, flattened.
+
+    Course name: the assignment's ``transformed_tips``; the same as ``tips(skeleton, b).ravel()``.
 
     skeleton  the rig, posed by ``skeleton.xzx`` (degrees)
     b         (k,) bone indices

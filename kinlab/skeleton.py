@@ -271,6 +271,8 @@ class Skeleton:
 def copy_skeleton_at(skeleton: Skeleton, a: ArrayLike) -> Skeleton:
     """A copy of ``skeleton`` with ``xzx = a.reshape(n, 3)`` (degrees); the input is untouched.
 
+    Course name: the assignment's ``copy_skeleton_at``; the same as ``skeleton.at(a)``.
+
     a        (3n,) stacked pose [θ11 θ12 θ13 θ21 ...]
     returns  a new Skeleton
     """

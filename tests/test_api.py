@@ -4,6 +4,9 @@ import ast
 import importlib.util
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 import kinlab as kl
 
 PACKAGE = Path(kl.__file__).resolve().parent
@@ -55,3 +58,54 @@ def test_the_private_import_check_sees_what_it_should():
     assert private_imports("from ._frames import _y\n", "kinlab", is_package=True) == [
         "kinlab:1: from kinlab._frames import _y"
     ]
+
+
+LAZY = set(kl._LAZY)
+SUBMODULES = ["errors", "rotations", "skeleton", "kinematics", "skinning", "weights", "splines", "animation", "rig"]
+
+
+def has_notebook_extra() -> bool:
+    return all(importlib.util.find_spec(m) is not None for m in ("pyvista", "ipywidgets"))
+
+
+def test_all_has_no_duplicates_and_every_eager_name_resolves():
+    assert len(kl.__all__) == len(set(kl.__all__))
+    for name in set(kl.__all__) - LAZY:
+        assert getattr(kl, name) is not None, name
+
+
+@pytest.mark.skipif(not has_notebook_extra(), reason="the notebook names need pyvista and ipywidgets")
+def test_every_lazy_name_resolves_and_is_listed():
+    assert LAZY <= set(kl.__all__)
+    for name in LAZY:
+        value = getattr(kl, name)
+        assert value is getattr(kl, name), name
+        if name not in ("viz", "widgets"):
+            module = kl.viz if name in kl.viz.__all__ else kl.widgets
+            assert value is getattr(module, name)
+
+
+@pytest.mark.parametrize("package", ["ik", "rigs", *SUBMODULES])
+def test_all_includes_the_public_names_of_the_math_ik_and_rig_modules(package):
+    module = importlib.import_module(f"kinlab.{package}")
+    missing = [name for name in module.__all__ if name not in kl.__all__]
+    assert not missing, f"kinlab.{package} exports {missing}, which kinlab.__all__ does not list"
+    for name in module.__all__:
+        assert getattr(kl, name) is getattr(module, name), name
+
+
+def test_dir_lists_the_public_names_and_lazy_ones_but_no_helpers():
+    names = dir(kl)
+    assert set(kl.__all__) <= set(names)
+    assert {"ik", "rigs", "rotations", "viz", "widgets"} <= set(names)
+    assert "annotations" not in names and "ModuleType" not in names
+    assert not [n for n in names if n.startswith("_") and n not in kl.__all__]
+
+
+@pytest.mark.parametrize(("alias", "same_as"), [("transformed_tips", "tips"), ("copy_skeleton_at", "Skeleton.at")])
+def test_course_named_aliases_say_so(alias, same_as):
+    doc = getattr(kl, alias).__doc__
+    assert "Course name" in doc and f"``{alias}``" in doc and same_as.split(".")[-1] in doc
+    s = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [1, 2, 0]]).at([[10, 20, 30], [0, 45, 0]])
+    np.testing.assert_array_equal(kl.transformed_tips(s, [0, 1]), kl.tips(s, [0, 1]).ravel())
+    np.testing.assert_array_equal(kl.copy_skeleton_at(s, np.ones(6)).xzx, s.at(np.ones(6)).xzx)
