@@ -105,7 +105,8 @@ class Section:
     targets: list[Target] = field(default_factory=list)
 
     def markdown(self) -> str:
-        parts = [f"### {self.title}", *self.body]
+        """The body and the targets table (``run.py`` adds the ``## title`` heading and the run's details)."""
+        parts = list(self.body)
         if self.targets:
             parts.append(table(["target", "measured", "goal", ""], [t.row() for t in self.targets]))
         return "\n\n".join(parts)

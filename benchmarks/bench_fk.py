@@ -27,7 +27,7 @@ def random_tree(n: int, rng: np.random.Generator) -> kl.Skeleton:
     return kl.Skeleton(parent, rest, length)
 
 
-# --- plain recursive numpy: what one writes from the SPEC formula --------------------------------
+# --- plain recursive numpy: what one writes from the FK formula (README, Conventions) --------------
 
 
 def _euler4(t1: float, t2: float, t3: float) -> np.ndarray:

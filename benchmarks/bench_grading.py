@@ -1,7 +1,7 @@
 """Grading speed: one full grading of a correct submission, and a batch of 40 with --jobs 2.
 
 Run from the repository root:  python benchmarks/bench_grading.py
-Targets (issue 6): one grading <= 15 s wall, a batch of 40 submissions with --jobs 2 <= 5 min.
+Targets: one grading <= 15 s wall, a batch of 40 submissions with --jobs 2 <= 5 min.
 """
 
 from __future__ import annotations

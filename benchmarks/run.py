@@ -1,6 +1,6 @@
 """kinlab's benchmark suite: LBS, FK and IK against plain numpy and peer libraries.
 
-    python benchmarks/run.py            # everything (~5-10 min on 2 cores); writes benchmarks/RESULTS.md
+    python benchmarks/run.py            # everything (~5-10 min on 2 cores); replaces each suite's section of RESULTS.md
     python benchmarks/run.py --quick    # smaller problems, prints only
     python benchmarks/run.py --only lbs fk
     python benchmarks/run.py --blas-threads 1 --cpu-time   # on a busy shared box: see --help
@@ -29,17 +29,20 @@ import bench_lbs
 
 SUITES = {"lbs": bench_lbs, "fk": bench_fk, "ik": bench_ik}
 RESULTS = Path(__file__).with_name("RESULTS.md")
-BEGIN, END = "<!-- benchmarks/run.py: begin -->", "<!-- benchmarks/run.py: end -->"
 
 
-def write_results(text: str) -> None:
-    """Replace this script's section of RESULTS.md (other sections belong to other benchmarks)."""
+def markers(suite: str) -> tuple[str, str]:
+    """The comments that delimit ``suite``'s section of RESULTS.md."""
+    return f"<!-- benchmarks/run.py {suite}: begin -->", f"<!-- benchmarks/run.py {suite}: end -->"
+
+
+def write_results(suite: str, text: str) -> None:
+    """Replace ``suite``'s section of RESULTS.md (other sections belong to other benchmarks)."""
     old = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    block = f"{BEGIN}\n{text}\n{END}"
-    if BEGIN in old and END in old:
-        new = old[: old.index(BEGIN)] + block + old[old.index(END) + len(END) :]
-    elif "No figures have been recorded yet." in old:
-        new = old.replace("No figures have been recorded yet.", block)
+    begin, end = markers(suite)
+    block = f"{begin}\n{text}\n{end}"
+    if begin in old and end in old:
+        new = old[: old.index(begin)] + block + old[old.index(end) + len(end) :]
     else:
         new = old.rstrip("\n") + "\n\n" + block + "\n"
     RESULTS.write_text(new)
@@ -62,27 +65,26 @@ def main(argv: list[str] | None = None) -> None:
         _common.use_cpu_time()
     date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
     command = shlex.join(["python", "benchmarks/run.py", *(sys.argv[1:] if argv is None else argv)])
-    t0 = time.perf_counter()
-    sections = []
     for name in args.only:
         print(f"running {name} ...", file=sys.stderr, flush=True)
-        sections.append(SUITES[name].run(quick=args.quick))
-    targets = [t for s in sections for t in s.targets]
-    met = sum(t.met for t in targets)
-    text = "\n\n".join(
-        [
-            "## LBS, FK and IK (`benchmarks/run.py`)",
-            f"Measured {date} with `{command}` from the repository root ({time.perf_counter() - t0:.0f} s). Machine:",
-            _common.machine(),
-            f'**Targets: {met} of {len(targets)} met** (all ratios from this one run; "time / kinlab" > 1 means '
-            "kinlab is faster).",
-            *(s.markdown() for s in sections),
-        ]
-    )
-    print(text)
-    if not (args.quick or args.no_write):
-        write_results(text)
-        print(f"\nwrote {RESULTS}", file=sys.stderr)
+        t0 = time.perf_counter()
+        sec = SUITES[name].run(quick=args.quick)
+        met = sum(t.met for t in sec.targets)
+        text = "\n\n".join(
+            [
+                f"## {sec.title}",
+                f"Command: `{command}` from the repository root ({time.perf_counter() - t0:.0f} s for this section). "
+                f"Date: {date}. Clock: {_common.CLOCK['name']}. Machine:",
+                _common.machine(),
+                f'**Targets: {met} of {len(sec.targets)} met** (all ratios from this one run; "time / kinlab" > 1 '
+                "means kinlab is faster).",
+                sec.markdown(),
+            ]
+        )
+        print(text + "\n")
+        if not (args.quick or args.no_write):
+            write_results(name, text)
+            print(f"wrote {name}'s section of {RESULTS}", file=sys.stderr)
 
 
 if __name__ == "__main__":

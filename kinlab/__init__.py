@@ -1,7 +1,8 @@
 """kinlab: character animation and kinematics for teaching.
 
 Angles are in degrees everywhere.  Conventions (twist-bend-twist Euler angles, canonical bones
-along +x, forward kinematics, skinning, Catmull-Rom keys) follow the course's SPEC.
+along +x, forward kinematics, skinning, Catmull-Rom keys) are the course's, stated in the README's
+Conventions section.
 """
 
 from __future__ import annotations

@@ -187,7 +187,7 @@ def hermite_interpolation(
 
 
 def catmull_rom_interpolation(keyframes: Keyframes, t: ArrayLike) -> np.ndarray:
-    """Catmull-Rom interpolation of a track (SPEC tangents, held outside the keys).
+    """Catmull-Rom interpolation of a track (tangents ``(θ_k+1 − θ_k−1) / (t_k+1 − t_k−1)``, held outside).
 
     keyframes  sequence of (t_k, value_k), sorted by time
     t          scalar or (m,) query times

@@ -53,15 +53,60 @@ def test_cli_demo_report(capsys):
 
 
 def test_cli_info_and_errors(tmp_path, capsys):
-    kl.write_rig(kl.demo_rig("finger"), tmp_path / "f.json")
+    rig = kl.demo_rig("finger")
+    kl.write_rig(rig, tmp_path / "f.json")
     assert main(["info", str(tmp_path / "f.json")]) == 0
-    assert "finger" not in capsys.readouterr().err
+    out, err = capsys.readouterr()
+    assert err == ""
+    report = dict(line.split(None, 1) for line in out.splitlines() if line.strip())
+    assert report["rig"] == "f"
+    assert report["bones"] == f"{rig.skeleton.n_bones}: " + ", ".join(rig.skeleton.names)
+    assert report["mesh"] == f"{len(rig.vertices)} vertices, {len(rig.faces)} faces"
+    assert report["weights"] == f"{rig.weights.shape[1]} columns"
+    # The tip path is the polyline through the sampled tips: recompute it independently.
+    anim = rig.animation
+    t = np.linspace(anim.start, anim.end, round(anim.duration * 30) + 1)
+    tip = np.array([kl.tips(rig.skeleton.at(pose), [b]) for pose in anim.sample(t) for b in rig.ik_bones])[:, 0]
+    length = np.linalg.norm(np.diff(tip, axis=0), axis=1).sum()
+    assert report["tip"].startswith(
+        f"path     {rig.skeleton.names[rig.ik_bones[0]]}: {length:.4f} over {len(t)} frames"
+    )
     (tmp_path / "bad.json").write_text("{")
     assert main(["info", str(tmp_path / "bad.json")]) == 1
-    assert "bad.json: line 1" in capsys.readouterr().err
+    out, err = capsys.readouterr()
+    assert out == "" and "bad.json: line 1" in err
+
+
+def cli_commands(parser=None, prefix=()):
+    """Every command of the ``kinlab`` parser, as argument lists: ("demo",), ("assignment", "build"), ..."""
+    import argparse
+
+    from kinlab.cli import build_parser
+
+    parser = parser or build_parser()
+    found = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                found.append((*prefix, name))
+                found += cli_commands(sub, (*prefix, name))
+    return found
 
 
 def test_console_script_help_lists_every_command():
     out = subprocess.run([sys.executable, "-m", "kinlab", "--help"], capture_output=True, text=True, check=True).stdout
-    for command in ("demo", "info", "render", "rigs"):
-        assert command in out
+    top = {c[0] for c in cli_commands()}
+    assert {"demo", "info", "render", "rigs", "weights", "grade", "check"} <= top
+    listed = out.split("COMMAND", 2)[-1]
+    for command in top:
+        assert f"    {command} " in listed or f"    {command}\n" in listed, command
+
+
+@pytest.mark.parametrize("command", cli_commands(), ids=" ".join)
+def test_every_command_has_help(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: kinlab " + " ".join(command))
+    assert len(out.splitlines()) > 2  # a usage line and the options it describes
