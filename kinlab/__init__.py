@@ -1,8 +1,8 @@
 """kinlab: character animation and kinematics for teaching.
 
-Angles are in degrees everywhere.  The conventions (twist-bend-twist Euler angles, canonical bones
-along +x, forward kinematics, skinning, Catmull-Rom keys) are the course's, stated in each
-module's docstring.
+Angles are in degrees everywhere.  Conventions (twist-bend-twist Euler angles, canonical bones
+along +x, forward kinematics, skinning, Catmull-Rom keys) are the course's, stated in the README's
+Conventions section.
 """
 
 from __future__ import annotations
