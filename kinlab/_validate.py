@@ -83,3 +83,10 @@ def as_index_array(x: object, name: str, n: int) -> np.ndarray:
         i = int(np.argmax(bad))
         raise KinlabValueError(f"{name}[{i}] = {a[i]} is out of range; expected an index in [0, {n})")
     return a
+
+
+def check_type(x: object, cls: type, name: str) -> None:
+    """A :class:`KinlabTypeError` naming ``name`` unless ``x`` is a ``cls``."""
+    if not isinstance(x, cls):
+        hint = f" (for a {type(x).__name__}, pass its .{name})" if hasattr(x, name) else ""
+        raise KinlabTypeError(f"{name}: expected a kinlab {cls.__name__}, got {type(x).__name__}{hint}")

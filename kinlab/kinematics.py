@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._frames import engine
-from ._validate import as_array, as_index_array
+from ._validate import as_array, as_index_array, check_type
 from .errors import ShapeError
 from .skeleton import Skeleton
 
@@ -24,6 +24,7 @@ def forward_kinematics(skeleton: Skeleton, xzx: ArrayLike | None = None, root_T:
     root_T    (4, 4) world transform applied above every root; default identity
     returns   (n, 4, 4), or (P, n, 4, 4) for a batch of P poses
     """
+    check_type(skeleton, Skeleton, "skeleton")
     n = skeleton.n_bones
     a = skeleton.xzx if xzx is None else as_array(xzx, "xzx", ("...", n, 3))
     if a.ndim > 3:
@@ -78,11 +79,13 @@ def tips(skeleton: Skeleton, b: ArrayLike | None = None, T: np.ndarray | None = 
              default ``forward_kinematics(skeleton)``
     returns  (k, 3), or (P, k, 3) for batched T
     """
+    check_type(skeleton, Skeleton, "skeleton")
     b = np.arange(skeleton.n_bones) if b is None else as_index_array(b, "b", skeleton.n_bones)
     return _bone_points(skeleton, b, np.ones(b.shape), T)
 
 
 def tails(skeleton: Skeleton, b: ArrayLike | None = None, T: np.ndarray | None = None) -> np.ndarray:
     """Posed tails ``T[i] · rest_T[i] · (0, 0, 0, 1)``; arguments and result as :func:`tips`."""
+    check_type(skeleton, Skeleton, "skeleton")
     b = np.arange(skeleton.n_bones) if b is None else as_index_array(b, "b", skeleton.n_bones)
     return _bone_points(skeleton, b, np.zeros(b.shape), T)

@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array
+from .errors import KinlabTypeError, KinlabValueError
 
 __all__ = [
     "axis_rotation",
@@ -30,8 +31,10 @@ def axis_rotation(axis: str, degrees: ArrayLike) -> np.ndarray:
     degrees  (...) angles in degrees
     returns  (..., 3, 3) rotation matrices
     """
+    if not isinstance(axis, str):
+        raise KinlabTypeError(f"axis: expected 'x', 'y' or 'z', got {type(axis).__name__} {axis!r}")
     if axis not in _AXES:
-        raise ValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
+        raise KinlabValueError(f"axis: expected 'x', 'y' or 'z', got {axis!r}")
     theta = np.deg2rad(as_array(degrees, "degrees", ("...",)))
     c, s = np.cos(theta), np.sin(theta)
     i = _AXES[axis]
@@ -81,8 +84,14 @@ def euler_angles_to_transform(xzx: ArrayLike) -> np.ndarray:
     return T
 
 
-def rigid_inverse(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms ``(..., 4, 4)`` using ``R^T`` (exact for rigid input)."""
+def rigid_inverse(T: ArrayLike) -> np.ndarray:
+    """Inverse of rigid transforms ``(..., 4, 4)`` using ``R^T`` (exact for rigid input).
+
+    T        (..., 4, 4) rigid transforms (rotation with det +1, translation, bottom row 0 0 0 1)
+    returns  (..., 4, 4) their inverses
+    """
+    T = as_array(T, "T", ("...", 4, 4))
+    _require(is_rigid(T), "T", "is not rigid (expected a rotation with det +1, a translation and bottom row 0 0 0 1)")
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     inv = np.zeros_like(T)
     inv[..., :3, :3] = Rt
@@ -91,26 +100,47 @@ def rigid_inverse(T: np.ndarray) -> np.ndarray:
     return inv
 
 
-def is_rigid(T: np.ndarray, atol: float = 1e-6) -> np.ndarray:
+def is_rigid(T: ArrayLike, atol: float = 1e-6) -> np.ndarray:
     """Whether each ``(..., 4, 4)`` transform is a rotation plus translation.
 
     Checks ``RᵀR = I``, ``det R = +1`` and a bottom row of ``(0, 0, 0, 1)`` to ``atol``.
     returns  (...) booleans
     """
-    R = T[..., :3, :3]
-    ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2)) <= atol
-    proper = np.abs(np.linalg.det(R) - 1.0) <= atol
+    T = as_array(T, "T", ("...", 4, 4))
+    atol = _tolerance(atol)
     bottom = np.abs(T[..., 3, :] - [0.0, 0.0, 0.0, 1.0]).max(axis=-1) <= atol
-    return ortho & proper & bottom
+    return _is_rotation(T[..., :3, :3], atol) & bottom
 
 
-def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
+def _is_rotation(R: np.ndarray, atol: float) -> np.ndarray:
+    """Whether each (..., 3, 3) matrix has ``RᵀR = I`` and ``det R = +1`` to ``atol``."""
+    ortho = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2)) <= atol
+    return ortho & (np.abs(np.linalg.det(R) - 1.0) <= atol)
+
+
+def _tolerance(atol: object) -> float:
+    value = as_array(atol, "atol", ())
+    if value < 0:
+        raise KinlabValueError(f"atol = {float(value)}; expected a tolerance >= 0")
+    return float(value)
+
+
+def _require(ok: np.ndarray, name: str, what: str) -> None:
+    """Raise naming the first entry of ``name`` (batch index) where ``ok`` is False."""
+    if not ok.all():
+        idx = tuple(int(i) for i in np.argwhere(~ok)[0])
+        at = f"[{', '.join(map(str, idx))}]" if idx else ""
+        raise KinlabValueError(f"{name}{at} {what}")
+
+
+def rotation_to_quaternion(R: ArrayLike) -> np.ndarray:
     """Unit quaternions ``(w, x, y, z)`` of rotation matrices (Shepperd's method, vectorised).
 
-    R        (..., 3, 3) rotations
+    R        (..., 3, 3) rotations (orthonormal, det +1, to 1e-6)
     returns  (..., 4) unit quaternions with ``w >= 0``
     """
-    R = np.asarray(R, dtype=float)
+    R = as_array(R, "R", ("...", 3, 3))
+    _require(_is_rotation(R, 1e-6), "R", "is not a rotation (expected RᵀR = I and det R = +1)")
     m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     trace = m00 + m11 + m22
     # Pick the largest of 4w², 4x², 4y², 4z² per matrix for numerical stability.
@@ -132,14 +162,16 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
     return np.where(q[..., :1] < 0, -q, q)
 
 
-def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
+def quaternion_to_rotation(q: ArrayLike) -> np.ndarray:
     """Rotation matrices of quaternions ``(w, x, y, z)`` (normalised first).
 
-    q        (..., 4)
+    q        (..., 4), not zero
     returns  (..., 3, 3)
     """
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = as_array(q, "q", ("...", 4))
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    _require(norm[..., 0] > 1e-12, "q", "is a zero quaternion; expected (w, x, y, z) with a nonzero norm")
+    q = q / norm
     w, x, y, z = np.moveaxis(q, -1, 0)
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)

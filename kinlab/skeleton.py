@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array
-from .errors import ShapeError, SkeletonError
+from .errors import KinlabTypeError, ShapeError, SkeletonError
 from .rotations import axis_rotation, is_rigid
 
 __all__ = ["Skeleton", "copy_skeleton_at", "rest_transform"]
@@ -33,6 +33,7 @@ def rest_transform(tail: ArrayLike, tip: ArrayLike, twist: float = 0.0, up: Arra
     """
     tail = as_array(tail, "tail", (3,))
     tip = as_array(tip, "tip", (3,))
+    twist = as_array(twist, "twist", ())
     d = tip - tail
     length = np.linalg.norm(d)
     if length <= 1e-12:
@@ -134,7 +135,12 @@ class Skeleton:
             raise SkeletonError(f"xzx_min[{i}, {j}] = {lo[i, j]} > xzx_max[{i}, {j}] = {hi[i, j]}; expected min <= max")
         if names is None:
             names = [f"bone{i}" for i in range(n)]
-        names = [str(s) for s in names]
+        try:
+            if isinstance(names, str):
+                raise TypeError
+            names = [str(s) for s in names]
+        except TypeError:
+            raise KinlabTypeError(f"names: expected a sequence of {n} bone names, got {type(names).__name__}") from None
         if len(names) != n:
             raise ShapeError(f"names: expected {n} names, got {len(names)}")
         order = _topological_order(parent)
@@ -260,11 +266,15 @@ class Skeleton:
                     f"edges: bones {tip_owner[tip]} and {i} both end at joint {tip}; each joint ends at most one bone"
                 )
             tip_owner[tip] = i
+        length = np.linalg.norm(joints[edges[:, 1]] - joints[edges[:, 0]], axis=1)
+        if (length <= 1e-12).any():
+            i = int(np.argmax(length <= 1e-12))
+            a, b = edges[i].tolist()
+            raise SkeletonError(f"edges[{i}] = ({a}, {b}): joints {a} and {b} coincide; a bone needs two joints apart")
         parent = np.array([tip_owner.get(t, -1) for t in edges[:, 0].tolist()], dtype=np.int64)
         ups = [None] * n if up is None else np.broadcast_to(as_array(up, "up", ("...", 3)), (n, 3))
         twists = np.zeros(n) if twist is None else np.broadcast_to(as_array(twist, "twist", ("...",)), (n,))
         rest = np.stack([rest_transform(joints[a], joints[b], twists[i], ups[i]) for i, (a, b) in enumerate(edges)])
-        length = np.linalg.norm(joints[edges[:, 1]] - joints[edges[:, 0]], axis=1)
         return cls(parent, rest, length, **kwargs)
 
 

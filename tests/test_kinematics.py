@@ -79,6 +79,31 @@ def test_bad_pose_shapes():
         kl.forward_kinematics(s, root_T=np.eye(3))
 
 
+@pytest.mark.parametrize(
+    ("call", "error", "match"),
+    [
+        (lambda s: kl.forward_kinematics(s, root_T=np.full((4, 4), np.nan)), kl.KinlabValueError, "root_T: NaN"),
+        (lambda s: kl.tips(s, T=np.zeros((2, 3, 4))), kl.ShapeError, r"T: expected shape \(\.\.\., 2, 4, 4\)"),
+        (lambda s: kl.tails(s, T=np.full((2, 4, 4), np.inf)), kl.KinlabValueError, "T: NaN or inf"),
+        (lambda s: kl.tails(s, [2]), kl.KinlabValueError, r"b\[0\] = 2 is out of range"),
+        (lambda s: kl.tips(s, "a"), kl.KinlabTypeError, "b: expected numbers"),
+        (
+            lambda s: kl.forward_kinematics(kl.Rig(s)),
+            kl.KinlabTypeError,
+            r"skeleton: expected a kinlab Skeleton, got Rig",
+        ),
+        (lambda s: kl.tips(s.xzx), kl.KinlabTypeError, "skeleton: expected a kinlab Skeleton, got ndarray"),
+        (lambda s: kl.tails(None), kl.KinlabTypeError, "skeleton: expected a kinlab Skeleton, got NoneType"),
+        (lambda s: kl.transformed_tips(kl.Rig(s), [0]), kl.KinlabTypeError, r"pass its \.skeleton"),
+        (lambda s: kl.kinematics_jacobian({}, [0]), kl.KinlabTypeError, "skeleton: expected a kinlab Skeleton"),
+    ],
+)
+def test_kinematics_rejects_bad_input_naming_the_field(call, error, match):
+    s = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    with pytest.raises(error, match=match):
+        call(s)
+
+
 def test_long_chain_and_big_tree():
     # Deep trees exercise the pointer-jumping composition (log depth rounds).
     rng = np.random.default_rng(3)

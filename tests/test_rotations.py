@@ -69,3 +69,50 @@ def test_rigid_inverse_and_rigidity():
     S = T.copy()
     S[:3, :3] *= 2
     assert not is_rigid(S)
+
+
+SHEAR = np.array([[1.0, 0.5, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+
+
+@pytest.mark.parametrize(
+    ("call", "error", "match"),
+    [
+        (lambda: kl.axis_rotation("w", 10), kl.KinlabValueError, r"axis: expected 'x', 'y' or 'z', got 'w'"),
+        (lambda: kl.axis_rotation(0, 10), kl.KinlabTypeError, r"axis: expected 'x', 'y' or 'z', got int"),
+        (lambda: kl.axis_rotation(["x"], 10), kl.KinlabTypeError, r"axis: .* got list"),
+        (lambda: kl.axis_rotation("x", np.nan), kl.KinlabValueError, r"degrees: NaN"),
+        (lambda: kl.axis_rotation("x", "ten"), kl.KinlabTypeError, r"degrees: expected numbers"),
+        (lambda: kl.euler_angles_to_rotation([0, 0]), kl.ShapeError, r"xzx: expected shape \(\.\.\., 3\)"),
+        (lambda: kl.euler_angles_to_transform([0, np.inf, 0]), kl.KinlabValueError, r"xzx: NaN or inf"),
+        (lambda: quaternion_to_rotation([0, 0, 0, 0]), kl.KinlabValueError, r"^q is a zero quaternion"),
+        (lambda: quaternion_to_rotation([[1, 0, 0, 0], [0, 0, 0, 0]]), kl.KinlabValueError, r"q\[1\] is a zero"),
+        (lambda: quaternion_to_rotation([1, 0, 0]), kl.ShapeError, r"q: expected shape \(\.\.\., 4\)"),
+        (lambda: quaternion_to_rotation([np.nan, 0, 0, 1]), kl.KinlabValueError, r"q: NaN"),
+        (lambda: rotation_to_quaternion(2 * np.eye(3)), kl.KinlabValueError, r"^R is not a rotation"),
+        (lambda: rotation_to_quaternion(np.diag([1.0, 1, -1])), kl.KinlabValueError, r"R is not a rotation"),
+        (lambda: rotation_to_quaternion([np.eye(3), SHEAR[:3, :3]]), kl.KinlabValueError, r"R\[1\] is not a rot"),
+        (lambda: rotation_to_quaternion(np.eye(4)), kl.ShapeError, r"R: expected shape \(\.\.\., 3, 3\)"),
+        (lambda: rotation_to_quaternion(np.full((3, 3), np.inf)), kl.KinlabValueError, r"R: NaN or inf"),
+        (lambda: rigid_inverse(SHEAR), kl.KinlabValueError, r"^T is not rigid"),
+        (lambda: rigid_inverse([np.eye(4), 2 * np.eye(4)]), kl.KinlabValueError, r"T\[1\] is not rigid"),
+        (lambda: rigid_inverse(np.eye(3)), kl.ShapeError, r"T: expected shape \(\.\.\., 4, 4\)"),
+        (lambda: rigid_inverse(np.full((4, 4), np.nan)), kl.KinlabValueError, r"T: NaN"),
+        (lambda: is_rigid(np.eye(3)), kl.ShapeError, r"T: expected shape \(\.\.\., 4, 4\)"),
+        (lambda: is_rigid(np.eye(4), atol=-1), kl.KinlabValueError, r"atol = -1"),
+        (lambda: is_rigid(np.eye(4), atol=np.nan), kl.KinlabValueError, r"atol: NaN"),
+    ],
+)
+def test_every_rotation_function_rejects_bad_input_naming_the_field(call, error, match):
+    with pytest.raises(error, match=match):
+        call()
+
+
+def test_validation_keeps_good_answers():
+    """Near-rigid input (rounding) still passes, batched results keep their shapes."""
+    R = kl.euler_angles_to_rotation(np.random.default_rng(0).uniform(-180, 180, (5, 3)))
+    q = rotation_to_quaternion(R + 1e-9)
+    np.testing.assert_allclose(quaternion_to_rotation(q), R, atol=1e-8)
+    T = kl.euler_angles_to_transform([[10, 20, 30], [0, 0, 0]])
+    np.testing.assert_allclose(rigid_inverse(T) @ T, np.broadcast_to(np.eye(4), (2, 4, 4)), atol=1e-12)
+    np.testing.assert_array_equal(is_rigid(np.stack([np.eye(4), SHEAR])), [True, False])
+    np.testing.assert_allclose(quaternion_to_rotation([2.0, 0, 0, 0]), np.eye(3))

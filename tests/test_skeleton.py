@@ -88,6 +88,11 @@ def rest(n):
         (dict(parent=[-1], rest_T=rest(1), length=[1], names=["a", "b"]), r"names: expected 1"),
         (dict(parent=[-1.5], rest_T=rest(1), length=[1]), r"parent: expected integers"),
         (dict(parent=["a"], rest_T=rest(1), length=[1]), r"parent: expected numbers"),
+        (dict(parent=[-1], rest_T=rest(1), length=[np.inf]), r"length: NaN or inf"),
+        (dict(parent=[-1], rest_T=rest(1), length=[1], names="a"), r"names: expected a sequence of 1 bone names"),
+        (dict(parent=[-1], rest_T=rest(1), length=[1], names=3), r"names: expected a sequence .* got int"),
+        (dict(parent=[-1], rest_T=rest(1), length=[1], weight_index=[0.5]), r"weight_index: expected integers"),
+        (dict(parent=[-1], rest_T=rest(1), length=[1], xzx=[0, 0, 0]), r"xzx: expected shape \(1, 3\)"),
     ],
 )
 def test_bad_skeletons_raise_clear_errors(kwargs, match):
@@ -130,6 +135,10 @@ def test_rest_transform_up_hint_sets_the_bend_direction():
         (([0, 0, 0], [0, 0, 0]), {}, "tip != tail"),
         (([0, 0, 0], [1, 0, 0]), {"up": [2, 0, 0]}, "parallel to the bone"),
         (([0, 0], [1, 0, 0]), {}, r"tail: expected shape \(3\)"),
+        (([0, 0, 0], [1, np.nan, 0]), {}, r"tip: NaN"),
+        (([0, 0, 0], [1, 0, 0]), {"twist": np.nan}, r"twist: NaN"),
+        (([0, 0, 0], [1, 0, 0]), {"twist": [1, 2]}, r"twist: expected shape \(\)"),
+        (([0, 0, 0], [1, 0, 0]), {"up": [0, np.inf, 0]}, r"up: NaN or inf"),
     ],
 )
 def test_rest_transform_errors(args, kwargs, match):
@@ -146,3 +155,26 @@ def test_from_joints_tree():
         kl.Skeleton.from_joints(joints, edges=[[0, 1], [2, 1]])
     with pytest.raises(kl.SkeletonError, match=r"edges\[0, 1\] = 9"):
         kl.Skeleton.from_joints(joints, edges=[[0, 9]])
+
+
+@pytest.mark.parametrize(
+    ("call", "match"),
+    [
+        (
+            lambda s: kl.Skeleton.from_joints([[0, 0, 0], [0, 0, 0], [1, 0, 0]]),
+            r"edges\[0\] = \(0, 1\): joints 0 and 1",
+        ),
+        (lambda s: kl.Skeleton.from_joints([[0, 0, 0], [1, 0, np.nan]]), r"joints: NaN"),
+        (lambda s: kl.Skeleton.from_joints([[0, 0], [1, 0]]), r"joints: expected shape \(\*, 3\)"),
+        (lambda s: kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0]], twist=[np.nan]), r"twist: NaN"),
+        (lambda s: s.at(np.full(6, np.nan)), r"a: NaN"),
+        (lambda s: s.at(np.zeros(7)), r"a: expected 6 angles"),
+        (lambda s: s.clamp(np.zeros((3, 3))), r"a: expected 6 angles"),
+        (lambda s: s.clamp([np.inf] * 6), r"a: NaN or inf"),
+        (lambda s: kl.copy_skeleton_at(s, [np.nan] * 6), r"a: NaN"),
+        (lambda s: setattr(s, "xzx", [[0, 0, 0], [0, np.nan, 0]]), r"xzx: NaN or inf at index \(1, 1\)"),
+    ],
+)
+def test_skeleton_methods_reject_bad_input_naming_the_field(call, match):
+    with pytest.raises(kl.KinlabError, match=match):
+        call(chain(2))

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._frames import DEG, engine, tip_items
-from .._validate import as_index_array
+from .._validate import as_index_array, check_type
 from ..errors import KinlabValueError
 from ..kinematics import forward_kinematics, tips
 from ..skeleton import Skeleton
@@ -36,6 +36,7 @@ def kinematics_jacobian(skeleton: Skeleton, b: ArrayLike, method: str = "analyti
               "fd": the course's forward differences ``(x(a + h δ_j) - x(a)) / h``, ``h = 1e-7``°
     returns   (3k, 3n) with ``J[3i+c, 3j+d] = ∂x_b[i],c / ∂xzx[j, d]``
     """
+    check_type(skeleton, Skeleton, "skeleton")
     b = as_index_array(b, "b", skeleton.n_bones)
     n = skeleton.n_bones
     if method == "analytic":

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._frames import DEG, engine, tip_items
-from .._validate import as_array, as_index_array
+from .._validate import as_array, as_index_array, check_type
 from ..errors import KinlabValueError, ShapeError
 from ..skeleton import Skeleton
 
@@ -49,6 +49,7 @@ def end_effectors_objective_and_gradient(
               proj_z(a) -> (3n,): a copy of ``a`` clamped to the joint limits
               (each takes the stacked (3n,) pose in degrees)
     """
+    check_type(skeleton, Skeleton, "skeleton")
     b = as_index_array(b, "b", skeleton.n_bones)
     goal = as_array(xb0, "xb0", ("...",))
     if goal.size != 3 * b.size:
