@@ -1,6 +1,6 @@
 """Rotations: axis rotations, twist-bend-twist Euler angles, rigid transforms, quaternions.
 
-Angles are in degrees.  ``R(θ1, θ2, θ3) = Rx(θ3) · Rz(θ2) · Rx(θ1)`` (SPEC): the first twist
+Angles are in degrees.  ``R(θ1, θ2, θ3) = Rx(θ3) · Rz(θ2) · Rx(θ1)`` (the course convention): the first twist
 about x is applied first, then the bend about z, then the second twist about x.
 """
 

@@ -1,6 +1,6 @@
 """The kinematic Jacobian ``J = dx/da`` of bone tips with respect to the pose angles.
 
-``J[3k+c, 3j+d] = ∂x_bk,c / ∂a_j,d`` per degree (SPEC).  The exact form: turning angle ``d`` of
+``J[3k+c, 3j+d] = ∂x_bk,c / ∂a_j,d`` per degree, as the course lays it out.  The exact form: turning angle ``d`` of
 bone ``j`` rotates everything below bone ``j`` about a unit axis ``w_jd`` through bone ``j``'s
 posed tail ``t_j``, so
 

@@ -1,6 +1,6 @@
 """Inverse kinematics, the textbook way: energy, gradient, projection, line search, projected GD.
 
-These follow the course's SPEC and mirror the graded assignment (same names and arguments).
+These follow the course's definitions and mirror the graded assignment (same names and arguments).
 The pose ``a`` (called ``z`` in the generic optimiser functions) is the stacked ``(3n,)`` vector of
 every bone's twist-bend-twist angles in degrees.
 
@@ -123,7 +123,7 @@ def projected_gradient_descent(
     max_step: float = 10000.0,
     callback: Callback | None = None,
 ) -> np.ndarray:
-    """Minimise ``f`` over the feasible set by projected gradient descent (SPEC).
+    """Minimise ``f`` over the feasible set by projected gradient descent, as the course defines it.
 
     Repeats ``Δz = -grad_f(z)``, ``σ = line_search(f, proj_z, z, Δz, max_step)``,
     ``z ← proj_z(z + σ·Δz)`` for ``max_iters`` iterations, stopping early once converged:
