@@ -6,7 +6,7 @@ A bone's *canonical* frame has its tail at the origin and its tip at ``(length, 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -135,12 +135,9 @@ class Skeleton:
             raise SkeletonError(f"xzx_min[{i}, {j}] = {lo[i, j]} > xzx_max[{i}, {j}] = {hi[i, j]}; expected min <= max")
         if names is None:
             names = [f"bone{i}" for i in range(n)]
-        try:
-            if isinstance(names, str):
-                raise TypeError
-            names = [str(s) for s in names]
-        except TypeError:
-            raise KinlabTypeError(f"names: expected a sequence of {n} bone names, got {type(names).__name__}") from None
+        if isinstance(names, str) or not isinstance(names, Iterable):
+            raise KinlabTypeError(f"names: expected a sequence of {n} bone names, got {type(names).__name__}")
+        names = [str(s) for s in names]
         if len(names) != n:
             raise ShapeError(f"names: expected {n} names, got {len(names)}")
         order = _topological_order(parent)
