@@ -1,6 +1,6 @@
 """Inverse kinematics, the textbook way: energy, gradient, projection, line search, projected GD.
 
-These follow the course's SPEC and mirror the graded assignment (same names and arguments).
+These follow the course's definitions and mirror the graded assignment (same names and arguments).
 The pose ``a`` (called ``z`` in the generic optimiser functions) is the stacked ``(3n,)`` vector of
 every bone's twist-bend-twist angles in degrees.
 
@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._frames import DEG, engine, tip_items
-from .._validate import as_array, as_index_array
+from .._validate import as_array, as_index_array, check_type
 from ..errors import KinlabValueError, ShapeError
 from ..skeleton import Skeleton
 
@@ -49,6 +49,7 @@ def end_effectors_objective_and_gradient(
               proj_z(a) -> (3n,): a copy of ``a`` clamped to the joint limits
               (each takes the stacked (3n,) pose in degrees)
     """
+    check_type(skeleton, Skeleton, "skeleton")
     b = as_index_array(b, "b", skeleton.n_bones)
     goal = as_array(xb0, "xb0", ("...",))
     if goal.size != 3 * b.size:
@@ -122,7 +123,7 @@ def projected_gradient_descent(
     max_step: float = 10000.0,
     callback: Callback | None = None,
 ) -> np.ndarray:
-    """Minimise ``f`` over the feasible set by projected gradient descent (SPEC).
+    """Minimise ``f`` over the feasible set by projected gradient descent, as the course defines it.
 
     Repeats ``Δz = -grad_f(z)``, ``σ = line_search(f, proj_z, z, Δz, max_step)``,
     ``z ← proj_z(z + σ·Δz)`` for ``max_iters`` iterations, stopping early once converged:
