@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from types import ModuleType
 
+from . import notebook
 from .animation import INTERPOLATIONS, Animation
 from .errors import (
     KeyframeError,
@@ -124,7 +125,8 @@ __all__ = [
     # the course assignment's names for the above: transformed_tips(s, b) = tips(s, b).ravel(),
     # copy_skeleton_at(s, a) = s.at(a)
     "transformed_tips", "copy_skeleton_at",
-    # notebook layer, loaded on first use (needs the jupyter extra)
-    "viz", "widgets", "Scene", "render_animation",
-    "PoseWidget", "TimelineWidget", "IKWidget", "WeightsWidget",
 ]  # fmt: skip
+# The notebook layer loads on first use and needs the jupyter extra; listed where it is installed,
+# so that `from kinlab import *` works on a core install too.
+if notebook.available():
+    __all__ += list(_LAZY)

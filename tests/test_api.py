@@ -2,6 +2,9 @@
 
 import ast
 import importlib.util
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -109,3 +112,22 @@ def test_course_named_aliases_say_so(alias, same_as):
     s = kl.Skeleton.from_joints([[0, 0, 0], [1, 0, 0], [1, 2, 0]]).at([[10, 20, 30], [0, 45, 0]])
     np.testing.assert_array_equal(kl.transformed_tips(s, [0, 1]), kl.tips(s, [0, 1]).ravel())
     np.testing.assert_array_equal(kl.copy_skeleton_at(s, np.ones(6)).xzx, s.at(np.ones(6)).xzx)
+
+
+@pytest.mark.parametrize("blocked", [(), ("pyvista",)], ids=["full install", "core install"])
+def test_star_import_works_with_and_without_the_notebook_extra(blocked):
+    # A core install (no pyvista) must still allow `from kinlab import *`; the notebook names are
+    # listed only where they load.  `sys.modules[name] = None` makes a package unimportable.
+    code = (
+        "import sys\n"
+        f"for name in {blocked!r}: sys.modules[name] = None\n"
+        "from kinlab import *\n"
+        "import kinlab\n"
+        "print('Scene' in kinlab.__all__, 'forward_kinematics' in dir())\n"
+    )
+    root = Path(kl.__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(root), os.environ.get("PYTHONPATH")])))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 0, r.stderr
+    listed = not blocked and has_notebook_extra()
+    assert r.stdout.split() == [str(listed), "True"]
