@@ -132,8 +132,11 @@ def rtb_solve(skel: kl.Skeleton):
     return solve
 
 
-def run(quick: bool = False) -> list[Section]:
-    return [run_chain(quick), run_trees(quick)]
+def run(quick: bool = False) -> Section:
+    """The chain and the five-effector trees, one section with both tables and all targets."""
+    chain_sec, trees = run_chain(quick), run_trees(quick)
+    body = [f"### {chain_sec.title}", *chain_sec.body, f"### {trees.title}", *trees.body]
+    return Section("Inverse kinematics", body, chain_sec.targets + trees.targets)
 
 
 def run_chain(quick: bool) -> Section:

@@ -6,16 +6,19 @@ A bone's *canonical* frame has its tail at the origin and its tip at ``(length, 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array
-from .errors import ShapeError, SkeletonError
+from .errors import KinlabTypeError, ShapeError, SkeletonError
 from .rotations import axis_rotation, is_rigid
 
 __all__ = ["Skeleton", "copy_skeleton_at", "rest_transform"]
+
+
+_NAMES_SHOWN = 6  # bone names listed by repr
 
 
 def rest_transform(tail: ArrayLike, tip: ArrayLike, twist: float = 0.0, up: ArrayLike | None = None) -> np.ndarray:
@@ -30,6 +33,7 @@ def rest_transform(tail: ArrayLike, tip: ArrayLike, twist: float = 0.0, up: Arra
     """
     tail = as_array(tail, "tail", (3,))
     tip = as_array(tip, "tip", (3,))
+    twist = as_array(twist, "twist", ())
     d = tip - tail
     length = np.linalg.norm(d)
     if length <= 1e-12:
@@ -67,10 +71,11 @@ class Skeleton:
 
     The structure (everything but ``xzx``) is read-only once built; ``xzx`` may be reassigned
     and is validated when it is.  ``order`` is a topological order (parents first).
+    Copies (:meth:`copy`, ``copy.copy``, ``copy.deepcopy``, pickle) each have their own pose.
     """
 
     __slots__ = (
-        "_fk_plan",
+        "_frames",
         "_xzx",
         "length",
         "names",
@@ -130,6 +135,8 @@ class Skeleton:
             raise SkeletonError(f"xzx_min[{i}, {j}] = {lo[i, j]} > xzx_max[{i}, {j}] = {hi[i, j]}; expected min <= max")
         if names is None:
             names = [f"bone{i}" for i in range(n)]
+        if isinstance(names, str) or not isinstance(names, Iterable):
+            raise KinlabTypeError(f"names: expected a sequence of {n} bone names, got {type(names).__name__}")
         names = [str(s) for s in names]
         if len(names) != n:
             raise ShapeError(f"names: expected {n} names, got {len(names)}")
@@ -146,7 +153,7 @@ class Skeleton:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "names", tuple(names))
-        object.__setattr__(self, "_fk_plan", None)  # kinematics' cached per-structure plan
+        object.__setattr__(self, "_frames", None)  # the joint-frame engine's per-structure cache
         self.xzx = np.zeros((n, 3)) if xzx is None else xzx
 
     def __setattr__(self, name: str, value: object) -> None:
@@ -181,18 +188,29 @@ class Skeleton:
         return self.n_bones
 
     def __repr__(self) -> str:
-        roots = int((self.parent < 0).sum())
-        posed = "rest pose" if not self._xzx.any() else "posed"
-        plural = "s" * (roots != 1)
-        return f"Skeleton({self.n_bones} bones, {roots} root{plural}, {self.n_weights} weight columns, {posed})"
+        n, roots = self.n_bones, int((self.parent < 0).sum())
+        shown = ", ".join(self.names[:_NAMES_SHOWN]) + (f", … (+{n - _NAMES_SHOWN} more)" if n > _NAMES_SHOWN else "")
+        pose = "posed" if self._xzx.any() else "at rest"
+        return (
+            f"Skeleton({n} bone{'s' * (n != 1)}: {shown}; {roots} root{'s' * (roots != 1)}, "
+            f"{self.n_weights} weight columns, {pose})"
+        )
 
     def copy(self) -> Skeleton:
-        """A copy (structure shared, it is read-only; pose copied)."""
+        """A copy with its own pose; the structure (read-only) and its cached analysis are shared."""
         new = object.__new__(Skeleton)
         for name in self.__slots__:
             object.__setattr__(new, name, getattr(self, name))
         object.__setattr__(new, "_xzx", self._xzx.copy())
         return new
+
+    __copy__ = copy
+
+    def __reduce__(self) -> tuple:
+        # Pickles and deep copies go through the constructor: the structure is validated again,
+        # read-only again, and the cached analysis (never pickled) is rebuilt on first use.
+        structure = (self.parent, self.rest_T, self.length, self.weight_index, self._xzx, self.xzx_min, self.xzx_max)
+        return Skeleton, (*structure, self.names)
 
     def at(self, a: ArrayLike) -> Skeleton:
         """A copy posed at ``a``: a ``(3n,)`` stacked pose or ``(n, 3)`` angles in degrees."""
@@ -245,16 +263,22 @@ class Skeleton:
                     f"edges: bones {tip_owner[tip]} and {i} both end at joint {tip}; each joint ends at most one bone"
                 )
             tip_owner[tip] = i
+        length = np.linalg.norm(joints[edges[:, 1]] - joints[edges[:, 0]], axis=1)
+        if (length <= 1e-12).any():
+            i = int(np.argmax(length <= 1e-12))
+            a, b = edges[i].tolist()
+            raise SkeletonError(f"edges[{i}] = ({a}, {b}): joints {a} and {b} coincide; a bone needs two joints apart")
         parent = np.array([tip_owner.get(t, -1) for t in edges[:, 0].tolist()], dtype=np.int64)
         ups = [None] * n if up is None else np.broadcast_to(as_array(up, "up", ("...", 3)), (n, 3))
         twists = np.zeros(n) if twist is None else np.broadcast_to(as_array(twist, "twist", ("...",)), (n,))
         rest = np.stack([rest_transform(joints[a], joints[b], twists[i], ups[i]) for i, (a, b) in enumerate(edges)])
-        length = np.linalg.norm(joints[edges[:, 1]] - joints[edges[:, 0]], axis=1)
         return cls(parent, rest, length, **kwargs)
 
 
 def copy_skeleton_at(skeleton: Skeleton, a: ArrayLike) -> Skeleton:
     """A copy of ``skeleton`` with ``xzx = a.reshape(n, 3)`` (degrees); the input is untouched.
+
+    Course name: the assignment's ``copy_skeleton_at``; the same as ``skeleton.at(a)``.
 
     a        (3n,) stacked pose [θ11 θ12 θ13 θ21 ...]
     returns  a new Skeleton

@@ -1,6 +1,6 @@
 """Inverse kinematics, the textbook way: energy, gradient, projection, line search, projected GD.
 
-These follow the course's SPEC and mirror the graded assignment (same names and arguments).
+These follow the course's definitions and mirror the graded assignment (same names and arguments).
 The pose ``a`` (called ``z`` in the generic optimiser functions) is the stacked ``(3n,)`` vector of
 every bone's twist-bend-twist angles in degrees.
 
@@ -14,10 +14,10 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validate import as_array, as_index_array
+from .._frames import DEG, engine, tip_items
+from .._validate import as_array, as_index_array, check_type
 from ..errors import KinlabValueError, ShapeError
 from ..skeleton import Skeleton
-from .jacobian import _DEG, _Chain, _tip_items
 
 __all__ = [
     "MAX_HALVINGS",
@@ -49,12 +49,13 @@ def end_effectors_objective_and_gradient(
               proj_z(a) -> (3n,): a copy of ``a`` clamped to the joint limits
               (each takes the stacked (3n,) pose in degrees)
     """
+    check_type(skeleton, Skeleton, "skeleton")
     b = as_index_array(b, "b", skeleton.n_bones)
     goal = as_array(xb0, "xb0", ("...",))
     if goal.size != 3 * b.size:
         raise ShapeError(f"xb0: expected {3 * b.size} coordinates (3 per bone in b), got shape {goal.shape}")
     goal = goal.reshape(b.size, 3)
-    chain = _Chain(skeleton, b, _tip_items(skeleton, b))
+    chain = engine(skeleton).chain(b, tip_items(skeleton, b))
     n = skeleton.n_bones
     lo, hi = skeleton.xzx_min.ravel(), skeleton.xzx_max.ravel()
 
@@ -84,7 +85,7 @@ def end_effectors_objective_and_gradient(
     def grad_f(a: np.ndarray) -> np.ndarray:
         F, x = posed(a)
         Jt = chain.jacobian(F, x)  # (3n, k, 3) per radian
-        return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * _DEG
+        return np.einsum("jkc,kc->j", Jt, 2.0 * (x - goal)) * DEG
 
     def proj_z(a: np.ndarray) -> np.ndarray:
         return np.clip(pose(a), lo, hi)
@@ -122,7 +123,7 @@ def projected_gradient_descent(
     max_step: float = 10000.0,
     callback: Callback | None = None,
 ) -> np.ndarray:
-    """Minimise ``f`` over the feasible set by projected gradient descent (SPEC).
+    """Minimise ``f`` over the feasible set by projected gradient descent, as the course defines it.
 
     Repeats ``Δz = -grad_f(z)``, ``σ = line_search(f, proj_z, z, Δz, max_step)``,
     ``z ← proj_z(z + σ·Δz)`` for ``max_iters`` iterations, stopping early once converged:
