@@ -18,6 +18,7 @@ __all__ = [
     "is_rigid",
     "quaternion_to_rotation",
     "rigid_inverse",
+    "rotation_to_euler_angles",
     "rotation_to_quaternion",
 ]
 
@@ -152,3 +153,70 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     R[..., 2, 1] = 2 * (y * z + w * x)
     R[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return R
+
+
+def rotation_to_euler_angles(R: ArrayLike, continuous: bool = False) -> np.ndarray:
+    """Twist-bend-twist angles of rotations: the inverse of :func:`euler_angles_to_rotation`.
+
+    R           (..., 3, 3) rotation matrices
+    continuous  treat axis 0 as time: per element, pick frame by frame the one of the two
+                solutions ``(θ1, θ2, θ3)`` / ``(θ1 + 180, -θ2, θ3 + 180)`` nearest the previous
+                frame, keep the twist split of the previous frame where the bend is singular
+                (θ2 = 0 or 180: only θ1 ± θ3 is defined) and unwrap every angle over time
+    returns     (..., 3) angles (θ1, θ2, θ3) in degrees; without ``continuous`` θ2 is in [0, 180]
+                and θ1, θ3 in (-180, 180]
+    """
+    R = as_array(R, "R", ("...", 3, 3))
+    bend = np.arctan2(np.hypot(R[..., 1, 0], R[..., 2, 0]), R[..., 0, 0])
+    twist3 = np.arctan2(R[..., 2, 0], R[..., 1, 0])
+    if not continuous or R.ndim < 3 or R.shape[0] < 2:
+        return np.rad2deg(np.stack([_first_twist(R, bend, twist3), bend, twist3], axis=-1))
+    a = np.stack([_first_twist(R, bend, twist3), bend, twist3], axis=-1).reshape(R.shape[0], -1, 3)
+    flat_R = R.reshape(R.shape[0], -1, 3, 3)
+    # The bend is singular where the bone axis is (anti)parallel to its rest direction; there
+    # only θ1 ± θ3 is defined, and a tiny sin θ2 leaves θ3 to rounding noise.
+    singular = np.abs(np.sin(a[..., 1])) < 1e-12
+    for k in range(a.shape[1]):
+        a[:, k] = _continuous_track(a[:, k], flat_R[:, k], singular[:, k])
+    return np.rad2deg(np.unwrap(a, axis=0).reshape(R.shape[:-2] + (3,)))
+
+
+def _first_twist(R: np.ndarray, bend: np.ndarray, twist3: np.ndarray) -> np.ndarray:
+    """θ1 from ``Rx(θ1) = Rz(θ2)ᵀ Rx(θ3)ᵀ R`` given θ2 and θ3, so the three angles rebuild R exactly."""
+    c2, s2, c3, s3 = np.cos(bend), np.sin(bend), np.cos(twist3), np.sin(twist3)
+    m11 = -s2 * R[..., 0, 1] + c2 * (c3 * R[..., 1, 1] + s3 * R[..., 2, 1])
+    m21 = -s3 * R[..., 1, 1] + c3 * R[..., 2, 1]
+    return np.arctan2(m21, m11)
+
+
+def _flip(a: np.ndarray) -> np.ndarray:
+    """The other solution with the same rotation: (θ1 + π, -θ2, θ3 + π), radians."""
+    return np.stack([a[..., 0] + np.pi, -a[..., 1], a[..., 2] + np.pi], axis=-1)
+
+
+def _angle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs(np.angle(np.exp(1j * (a - b)))).sum(axis=-1)
+
+
+def _continuous_track(a: np.ndarray, R: np.ndarray, singular: np.ndarray) -> np.ndarray:
+    """One element over time: (F, 3) principal angles (radians) made continuous (before unwrapping)."""
+    good = np.flatnonzero(~singular)
+    out = a.copy()
+    if good.size:
+        g = a[good]
+        # Flipping both frames keeps their distance, so whether frame f flips relative to frame
+        # f-1 depends on the principal values only: the choices are a running parity.
+        toggle = _angle_distance(_flip(g[1:]), g[:-1]) < _angle_distance(g[1:], g[:-1])
+        # Start on the solution with the smaller angles (the one nearest the rest pose).
+        start = _angle_distance(_flip(g[0]), 0.0) < _angle_distance(g[0], 0.0)
+        parity = np.concatenate([[False], np.cumsum(toggle) % 2 == 1]) ^ start
+        out[good] = np.where(parity[:, None], _flip(g), g)
+    if singular.any():
+        # Keep the twist θ3 of the nearest earlier regular frame (or the first one), and give
+        # the rest of the rotation to θ1, which then rebuilds R exactly.
+        idx = np.flatnonzero(singular)
+        prev = np.searchsorted(good, idx) - 1
+        out[idx, 2] = out[good[np.maximum(prev, 0)], 2] if good.size else 0.0
+        out[idx, 1] = a[idx, 1]
+        out[idx, 0] = _first_twist(R[idx], out[idx, 1], out[idx, 2])
+    return out

@@ -1,8 +1,10 @@
-"""Rig files (the course's JSON skeletons and animations, ``.dmat`` weights, meshes) and the
-built-in procedural demo rigs."""
+"""Rig files (the course's JSON skeletons and animations, ``.dmat`` weights, meshes), motion
+capture (BVH) and the built-in procedural demo rigs."""
 
+from .bvh import BVHError, read_bvh, write_bvh
 from .demo import demo_rig, demo_rigs, tube_mesh
 from .files import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
+from .mocap import MocapRig, posed_transforms, root_transforms
 
 __all__ = [
     "read_rig",
@@ -14,4 +16,10 @@ __all__ = [
     "demo_rig",
     "demo_rigs",
     "tube_mesh",
+    "read_bvh",
+    "write_bvh",
+    "BVHError",
+    "MocapRig",
+    "posed_transforms",
+    "root_transforms",
 ]

@@ -1,0 +1,460 @@
+"""BVH motion capture files (Biovision hierarchy) in and out, converted exactly to kinlab's bones.
+
+A BVH joint ``J`` has an ``OFFSET`` from its parent joint and ``CHANNELS`` read per frame from the
+``MOTION`` block.  Its local transform is ``Trans(OFFSET + position channels) · R``, where ``R`` is
+the product of its rotation channels in the order they are listed (``Zrotation Xrotation
+Yrotation`` is ``Rz · Rx · Ry``, degrees); world transforms are products down the hierarchy and the
+rest pose has every channel zero.
+
+Conversion to the course's bones (rest bones along +x with ``rest_T``, twist-bend-twist angles):
+each joint becomes one bone named after it, with its tail at the joint's rest position and its tip
+at its first child joint that is not on top of it (else its End Site, else the bone has length
+0).  The bone's angles are the joint's rotation seen in the bone's rest frame, so forward
+kinematics puts every joint at the tail of its bone (every End Site at a tip) exactly as the
+BVH's own transforms do.  Other children hang off the same bone (a child's tail need not be its
+parent's tip), and an End Site of a joint that also has child joints gets a bone of its own
+(``<joint>_End``, never rotated).  The root's position channels become the rig's root motion.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..animation import Animation
+from ..errors import RigFileError
+from ..rig import Rig
+from ..rotations import axis_rotation, euler_angles_to_rotation, rotation_to_euler_angles
+from ..skeleton import Skeleton, rest_transform
+from .files import _atomic_write
+from .mocap import MocapRig, root_transforms
+
+__all__ = ["BVHError", "read_bvh", "write_bvh"]
+
+PathLike = str | os.PathLike
+
+_CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
+_ZERO = 1e-12  # offsets shorter than this count as "on top of the parent"
+
+
+class BVHError(RigFileError):
+    """A BVH file could not be read; the message names the file, the line and the field."""
+
+
+@dataclass
+class _Joint:
+    name: str
+    parent: int
+    line: int
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    channels: list[str] = field(default_factory=list)
+    children: list[int] = field(default_factory=list)
+    end_site: np.ndarray | None = None
+    first_channel: int = 0
+
+
+# --------------------------------------------------------------------------- parsing
+class _Tokens:
+    """Whitespace tokens of the HIERARCHY block with their line numbers, for error messages."""
+
+    def __init__(self, path: Path, lines: list[str]) -> None:
+        self.path = path
+        self.items = [(tok, n) for n, line in enumerate(lines, start=1) for tok in line.replace("{", " { ").split()]
+        self.i = 0
+        self.last_line = len(lines)
+
+    def fail(self, msg: str, line: int | None = None) -> BVHError:
+        if line is None:
+            line = self.items[min(self.i, len(self.items) - 1)][1] if self.items else 1
+        return BVHError(f"{self.path}: line {line}: {msg}")
+
+    def next(self, what: str) -> tuple[str, int]:
+        if self.i >= len(self.items):
+            raise BVHError(f"{self.path}: line {self.last_line}: the hierarchy ends early; expected {what}")
+        self.i += 1
+        return self.items[self.i - 1]
+
+    def expect(self, word: str) -> int:
+        tok, line = self.next(repr(word))
+        if tok.lower() != word.lower():
+            raise self.fail(f"expected {word!r}, got {tok!r}", line)
+        return line
+
+    def number(self, what: str) -> float:
+        tok, line = self.next(what)
+        try:
+            value = float(tok)
+        except ValueError:
+            raise self.fail(f"{what}: {tok!r} is not a number", line) from None
+        if not np.isfinite(value):
+            raise self.fail(f"{what}: {tok!r}; expected a finite number", line)
+        return value
+
+    def offset(self, where: str) -> np.ndarray:
+        self.expect("OFFSET")
+        return np.array([self.number(f"{where} OFFSET {axis}") for axis in "xyz"])
+
+
+def _parse_joint(tok: _Tokens, joints: list[_Joint], parent: int, line: int) -> None:
+    name, _ = tok.next("a joint name")
+    me = len(joints)
+    joint = _Joint(name, parent, line)
+    joints.append(joint)
+    tok.expect("{")
+    joint.offset = tok.offset(f"joint {name}")
+    word, cline = tok.next("CHANNELS")
+    if word.upper() != "CHANNELS":
+        raise tok.fail(f"joint {name}: expected CHANNELS after OFFSET, got {word!r}", cline)
+    count_tok, _ = tok.next("the channel count")
+    if not count_tok.isdigit():
+        raise tok.fail(f"joint {name}: CHANNELS count {count_tok!r} is not a whole number", cline)
+    for k in range(int(count_tok)):
+        ch, chline = tok.next(f"channel {k + 1} of {count_tok} of joint {name}")
+        if ch not in _CHANNELS:
+            if ch in ("JOINT", "End", "}", "{"):
+                raise tok.fail(f"joint {name}: CHANNELS {count_tok} lists only {k} channel names", chline)
+            raise tok.fail(f"joint {name}: unknown channel {ch!r}; expected one of {', '.join(_CHANNELS)}", chline)
+        if ch in joint.channels:
+            raise tok.fail(f"joint {name}: channel {ch} is listed twice", chline)
+        joint.channels.append(ch)
+    while True:
+        word, wline = tok.next(f"JOINT, End Site or '}}' closing joint {name}")
+        if word == "}":
+            return
+        if word.upper() == "JOINT":
+            joints[me].children.append(len(joints))
+            _parse_joint(tok, joints, me, wline)
+        elif word.lower() == "end":
+            tok.expect("Site")
+            if joint.end_site is not None:
+                raise tok.fail(f"joint {name}: a second End Site", wline)
+            tok.expect("{")
+            joint.end_site = tok.offset(f"End Site of {name}")
+            tok.expect("}")
+        else:
+            raise tok.fail(f"joint {name}: expected JOINT, End Site or '}}', got {word!r}", wline)
+
+
+def _parse(path: Path) -> tuple[list[_Joint], np.ndarray, float]:
+    """Joints (parents first), motion (F, channels) and frame time of a BVH file."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise BVHError(f"{path}: no such file") from None
+    head_end = re.search(r"^\s*MOTION\s*$", text, flags=re.MULTILINE)
+    if head_end is None:
+        raise BVHError(f"{path}: no MOTION line; a BVH file has a HIERARCHY block, then MOTION")
+    head_lines = text[: head_end.start()].splitlines()
+    tok = _Tokens(path, head_lines)
+    tok.expect("HIERARCHY")
+    line = tok.expect("ROOT")
+    joints: list[_Joint] = []
+    _parse_joint(tok, joints, -1, line)
+    if tok.i < len(tok.items):
+        word, wline = tok.items[tok.i]
+        what = "a second ROOT (kinlab reads one skeleton per file)" if word.upper() == "ROOT" else repr(word)
+        raise tok.fail(f"unexpected {what} after the root joint's closing '}}'", wline)
+    start = 0
+    for j in joints:
+        j.first_channel = start
+        start += len(j.channels)
+    n_channels = start
+
+    motion_line = len(head_lines) + 1
+    rest = text[head_end.end() :]
+    lines = rest.split("\n", 3)  # '', 'Frames: N', 'Frame Time: dt', the data
+    frames = _header_value(path, lines, 1, "Frames:", motion_line + 1, integer=True)
+    dt = _header_value(path, lines, 2, "Frame Time:", motion_line + 2, integer=False)
+    if dt <= 0:
+        raise BVHError(f"{path}: line {motion_line + 2}: Frame Time = {dt:g}; expected seconds > 0")
+    data = lines[3] if len(lines) > 3 else ""
+    return joints, _motion(path, data, frames, n_channels, motion_line + 3, joints), dt
+
+
+def _header_value(path: Path, lines: list[str], k: int, key: str, line: int, integer: bool) -> float:
+    text = lines[k].strip() if k < len(lines) else ""
+    if not text.lower().startswith(key.lower()):
+        raise BVHError(f"{path}: line {line}: expected '{key} ...', got {text[:40]!r}")
+    value = text[len(key) :].strip()
+    try:
+        number = int(value) if integer else float(value)
+    except ValueError:
+        kind = "a whole number of frames" if integer else "seconds per frame"
+        raise BVHError(f"{path}: line {line}: {key} {value!r}; expected {kind}") from None
+    if integer and number < 1:
+        raise BVHError(f"{path}: line {line}: {key} {number}; expected at least one frame")
+    return number
+
+
+def _motion(path: Path, data: str, frames: int, n_channels: int, first_line: int, joints: list[_Joint]) -> np.ndarray:
+    """The (frames, n_channels) block, with per-line checks that cost a few vectorised passes."""
+    raw = np.frombuffer(data.encode(), dtype=np.uint8)
+    newline = raw == 10
+    space = newline | (raw == 32) | (raw == 9) | (raw == 13)
+    starts = np.flatnonzero(~space & np.concatenate([[True], space[:-1]]))  # first byte of each token
+    line_of = np.cumsum(newline)[starts]  # 0-based line (within data) of each token
+    counts = np.bincount(line_of, minlength=int(line_of[-1]) + 1 if line_of.size else 0)
+    used = np.flatnonzero(counts)  # non-empty lines
+    if len(used) < frames:
+        raise BVHError(
+            f"{path}: line {first_line + (int(used[-1]) + 1 if len(used) else 0)}: the motion ends after "
+            f"{len(used)} frames; 'Frames:' says {frames} (truncated file?)"
+        )
+    if len(used) > frames:
+        raise BVHError(
+            f"{path}: line {first_line + int(used[frames])}: data after the {frames} frames that 'Frames:' declares"
+        )
+    bad = np.flatnonzero(counts[used] != n_channels)
+    if bad.size:
+        k = int(bad[0])
+        raise BVHError(
+            f"{path}: line {first_line + int(used[k])}: frame {k} has {counts[used[k]]} values; expected "
+            f"{n_channels} (the CHANNELS of the hierarchy add up to {n_channels})"
+        )
+    try:
+        with warnings.catch_warnings():
+            # fromstring stops at a bad token: older numpy warns (DeprecationWarning), newer raises
+            warnings.simplefilter("ignore", DeprecationWarning)
+            values = np.fromstring(data, sep=" ")
+    except ValueError:
+        values = np.zeros(0)
+    if values.size != frames * n_channels or not np.isfinite(values).all():
+        _bad_number(path, data, first_line, n_channels, joints)
+    return values.reshape(frames, n_channels)
+
+
+def _bad_number(path: Path, data: str, first_line: int, n_channels: int, joints: list[_Joint]) -> None:
+    """Find and report the first value of the motion block that is not a finite number."""
+    names = [f"{j.name} {ch}" for j in joints for ch in j.channels]
+    frame = 0
+    for n, line in enumerate(data.split("\n")):
+        if not line.strip():
+            continue
+        for k, tok in enumerate(line.split()):
+            try:
+                ok = np.isfinite(float(tok))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise BVHError(
+                    f"{path}: line {first_line + n}: frame {frame}, value {k + 1} of {n_channels} ({names[k]}): "
+                    f"{tok!r} is not a finite number"
+                )
+        frame += 1
+    raise BVHError(f"{path}: the motion block could not be read as numbers")
+
+
+# --------------------------------------------------------------------------- conversion
+def read_bvh(path: PathLike, name: str | None = None) -> MocapRig:
+    """Read a BVH file as a rig with root motion (no mesh).
+
+    returns  a :class:`MocapRig`: one bone per joint named after it (plus ``<joint>_End`` bones,
+             see the module notes), a linear :class:`~kinlab.Animation` with a key per frame
+             (degrees), ``frame_times`` (F,) seconds, ``root_translation`` (F, 3) in the file's
+             units and ``joints`` {joint or ``<joint>/End`` name: (bone, 0 tail / 1 tip)}
+    raises   :class:`BVHError` (a :class:`~kinlab.RigFileError`) naming the line and the field
+    """
+    path = Path(path)
+    joints, motion, dt = _parse(path)
+    frames = motion.shape[0]
+    translation, rotation = _local_motion(path, joints, motion)
+
+    rest = np.zeros((len(joints), 3))  # joint rest positions, parents first
+    for j, joint in enumerate(joints):
+        rest[j] = joint.offset + (rest[joint.parent] if joint.parent >= 0 else 0.0)
+    names, parent, rest_T, length, tracks_R, markers = [], [], [], [], [], {}
+    bone_of = {}
+    for j, joint in enumerate(joints):
+        p_bone = bone_of.get(joint.parent, -1)
+        tip = _tip(joint, joints, rest[j])
+        bone_of[j] = len(names)
+        markers[joint.name] = (bone_of[j], 0.0)
+        _add_bone(
+            names, parent, rest_T, length, joint.name, p_bone, rest[j], tip, rest_T[p_bone] if p_bone >= 0 else None
+        )
+        tracks_R.append((bone_of[j], rotation[:, j]))
+        if joint.end_site is not None:
+            end = rest[j] + joint.end_site
+            if np.allclose(tip, end, rtol=0, atol=_ZERO):
+                markers[f"{joint.name}/End"] = (bone_of[j], 1.0)
+            else:  # the joint also has children: the End Site gets its own (never rotated) bone
+                markers[f"{joint.name}/End"] = (len(names), 1.0)
+                _add_bone(names, parent, rest_T, length, f"{joint.name}_End", bone_of[j], rest[j], end, rest_T[-1])
+    skeleton = Skeleton(parent, np.array(rest_T), length, weight_index=np.full(len(names), -1), names=names)
+    times = np.arange(frames) * dt
+    tracks = {}
+    for bone, R in tracks_R:
+        Q = skeleton.rest_T[bone, :3, :3]
+        tracks[bone] = (times, rotation_to_euler_angles(Q.T @ R @ Q, continuous=True))
+    animation = Animation(len(names), tracks, interpolation="linear")
+    return MocapRig(
+        skeleton,
+        animation=animation,
+        name=name or path.stem,
+        frame_times=times,
+        root_translation=translation,
+        joints=markers,
+    )
+
+
+def _local_motion(path: Path, joints: list[_Joint], motion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root translation (F, 3) and every joint's local rotation (F, J, 3, 3) from the channels.
+
+    Position channels of other joints must be constant (they are folded into the OFFSET): the
+    course's bones rotate about their tails and cannot stretch.
+    """
+    frames = motion.shape[0]
+    rotation = np.broadcast_to(np.eye(3), (frames, len(joints), 3, 3)).copy()
+    translation = np.zeros((frames, 3))
+    for j, joint in enumerate(joints):
+        R = None
+        for k, ch in enumerate(joint.channels):
+            column = motion[:, joint.first_channel + k]
+            axis = "xyz".index(ch[0].lower())
+            if ch.endswith("position"):
+                if j == 0:
+                    translation[:, axis] = column
+                elif np.ptp(column) > 0:
+                    raise BVHError(
+                        f"{path}: line {joint.line}: joint {joint.name} has a {ch} channel that changes over "
+                        f"time ({column.min():g} .. {column.max():g}); kinlab's bones only rotate, so only the "
+                        "root may move"
+                    )
+                else:
+                    joint.offset = joint.offset.copy()
+                    joint.offset[axis] += column[0]
+            else:
+                Rk = axis_rotation(ch[0].lower(), column)
+                R = Rk if R is None else R @ Rk
+        if R is not None:
+            rotation[:, j] = R
+    return translation, rotation
+
+
+def _tip(joint: _Joint, joints: list[_Joint], tail: np.ndarray) -> np.ndarray:
+    """The bone's tip: the first child joint off the tail, else the End Site, else the tail."""
+    for c in joint.children:
+        if np.linalg.norm(joints[c].offset) > _ZERO:
+            return tail + joints[c].offset
+    if joint.end_site is not None and not joint.children:
+        return tail + joint.end_site
+    return tail
+
+
+def _add_bone(names, parent, rest_T, length, name, p, tail, tip, parent_rest) -> None:
+    """Append a bone from ``tail`` to ``tip``; a zero-length one takes its parent's rest axes."""
+    d = float(np.linalg.norm(tip - tail))
+    if d > _ZERO:
+        T = rest_transform(tail, tip)
+    else:
+        T = np.eye(4) if parent_rest is None else parent_rest.copy()
+        T[:3, 3] = tail
+        d = 0.0
+    names.append(name)
+    parent.append(p)
+    rest_T.append(T)
+    length.append(d)
+
+
+# --------------------------------------------------------------------------- writing
+def write_bvh(rig: Rig, path: PathLike, fps: float | None = None) -> None:
+    """Write ``rig``'s skeleton and animation as BVH: one joint per bone, at its rest tail.
+
+    fps   frames per second to sample the animation at; default the rig's own frames for a
+          :class:`MocapRig` (root motion included), else 30
+    Rotation channels are ``Zrotation Yrotation Xrotation`` (degrees); the root has position
+    channels too.  A rig with several roots gets a ``Root`` joint above them.  Leaf bones end in
+    an End Site at their tip; the tips of other bones are not stored (BVH has no place for them).
+    """
+    path = Path(path)
+    skel = rig.skeleton
+    anim = rig.animation
+    if fps is None and isinstance(rig, MocapRig):
+        times = rig.frame_times
+    else:
+        step = 1.0 / (30.0 if fps is None else float(fps))
+        times = anim.start + np.arange(int(np.floor(anim.duration / step + 1e-9)) + 1) * step
+    poses = anim.sample(times)  # (F, n, 3)
+    Q = skel.rest_T[:, :3, :3]
+    local = Q @ euler_angles_to_rotation(poses) @ np.swapaxes(Q, -1, -2)  # (F, n, 3, 3), world rest axes
+    zyx = _zyx_angles(local)  # (F, n, 3)
+    tails = skel.rest_T[:, :3, 3]
+    roots = [int(i) for i in skel.order if skel.parent[i] < 0]
+    children = skel.children
+    names = _joint_names(skel.names)
+    lines = ["HIERARCHY"]
+    columns: list[np.ndarray] = []
+    root_motion = root_transforms(rig, times)[:, :3, 3]
+
+    def joint(i: int, depth: int, offset: np.ndarray, is_root: bool) -> None:
+        pad = "\t" * depth
+        lines.append(f"{pad}{'ROOT' if is_root else 'JOINT'} {names[i]}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}\tOFFSET {_num(offset[0])} {_num(offset[1])} {_num(offset[2])}")
+        if is_root:
+            lines.append(f"{pad}\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation")
+            columns.append(root_motion)
+        else:
+            lines.append(f"{pad}\tCHANNELS 3 Zrotation Yrotation Xrotation")
+        columns.append(zyx[:, i])
+        for c in children[i]:
+            joint(c, depth + 1, tails[c] - tails[i], False)
+        if not children[i]:
+            end = skel.rest_T[i, :3, 0] * skel.length[i]
+            lines.extend(
+                [f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {' '.join(map(_num, end))}", f"{pad}\t}}"]
+            )
+        lines.append(f"{pad}}}")
+
+    if len(roots) == 1:
+        joint(roots[0], 0, tails[roots[0]], True)
+    else:
+        lines += [
+            "ROOT Root",
+            "{",
+            "\tOFFSET 0 0 0",
+            "\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
+        ]
+        columns += [root_motion, np.zeros((len(times), 3))]
+        for r in roots:
+            joint(r, 1, tails[r], False)
+        lines.append("}")
+    dt = times[1] - times[0] if len(times) > 1 else 1.0 / 30.0
+    lines += ["MOTION", f"Frames: {len(times)}", f"Frame Time: {_num(dt)}"]
+    block = np.concatenate(columns, axis=1)
+    body = "\n".join(" ".join(_num(v) for v in row) for row in block)
+    _atomic_write(path, "\n".join(lines) + "\n" + body + "\n")
+
+
+def _zyx_angles(R: np.ndarray) -> np.ndarray:
+    """Angles (a, b, c) degrees with ``R = Rz(a) · Ry(b) · Rx(c)``, unwrapped over axis 0."""
+    b = np.arctan2(-R[..., 2, 0], np.hypot(R[..., 0, 0], R[..., 1, 0]))
+    a = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    # c from Rx(c) = Ry(b)ᵀ Rz(a)ᵀ R, so the three angles rebuild R even at b = ±90°.
+    ca, sa, cb, sb = (f(x)[..., None] for f, x in ((np.cos, a), (np.sin, a), (np.cos, b), (np.sin, b)))
+    row0 = ca * R[..., 0, :] + sa * R[..., 1, :]  # rows of Rz(a)ᵀ R
+    row1 = -sa * R[..., 0, :] + ca * R[..., 1, :]
+    row2 = sb * row0 + cb * R[..., 2, :]  # row 2 of Ry(b)ᵀ Rz(a)ᵀ R
+    c = np.arctan2(row2[..., 1], row1[..., 1])
+    return np.rad2deg(np.unwrap(np.stack([a, b, c], axis=-1), axis=0))
+
+
+def _joint_names(names: tuple[str, ...]) -> list[str]:
+    """Bone names as BVH joint names: no whitespace or braces, unique."""
+    out, seen = [], set()
+    for i, name in enumerate(names):
+        clean = re.sub(r"[\s{}]+", "_", name) or f"bone{i}"
+        while clean in seen:
+            clean = f"{clean}_{i}"
+        seen.add(clean)
+        out.append(clean)
+    return out
+
+
+def _num(v: float) -> str:
+    return f"{v:.12g}"

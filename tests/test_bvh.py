@@ -1,0 +1,278 @@
+"""BVH in and out: kinlab's FK of the converted rig against a plain BVH FK written here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kinlab as kl
+
+DATA = Path(__file__).parent / "data"
+CLIP = DATA / "cmu_07_01_walk.bvh"
+AXES = {"X": 0, "Y": 1, "Z": 2}
+
+
+# --------------------------------------------------------------------------- an independent BVH reader + FK
+def parse_bvh(text: str):
+    """A small BVH reader for the tests: joints (name, parent, offset, channels), end sites, motion."""
+    head, motion = text.split("MOTION")
+    tokens = head.replace("{", " { ").replace("}", " } ").split()
+    joints, ends, stack, i = [], [], [], 0
+    while i < len(tokens):
+        tok = tokens[i]
+        if tok in ("ROOT", "JOINT"):
+            joints.append({"name": tokens[i + 1], "parent": stack[-1] if stack else -1, "channels": []})
+            i += 2
+        elif tok == "End":
+            ends.append({"parent": stack[-1]})
+            i += 2
+        elif tok == "{":
+            stack.append(len(joints) - 1 if tokens[i - 2] in ("ROOT", "JOINT") else -2)
+            i += 1
+        elif tok == "}":
+            stack.pop()
+            i += 1
+        elif tok == "OFFSET":
+            target = ends[-1] if stack[-1] == -2 else joints[stack[-1]]
+            target["offset"] = np.array([float(v) for v in tokens[i + 1 : i + 4]])
+            i += 4
+        elif tok == "CHANNELS":
+            n = int(tokens[i + 1])
+            joints[stack[-1]]["channels"] = tokens[i + 2 : i + 2 + n]
+            i += 2 + n
+        else:
+            i += 1
+    lines = motion.strip().splitlines()
+    data = np.array([[float(v) for v in line.split()] for line in lines[2:]])
+    return joints, ends, data, float(lines[1].split(":")[1])
+
+
+def rot(axis: str, deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    i = AXES[axis]
+    j, k = (i + 1) % 3, (i + 2) % 3
+    M = np.eye(4)
+    M[j, j] = M[k, k] = c
+    M[j, k], M[k, j] = -s, s
+    return M
+
+
+def bvh_fk(joints, frame: np.ndarray) -> np.ndarray:
+    """World position of every joint for one frame: plain 4x4 products down the hierarchy."""
+    world, col = [], 0
+    for j in joints:
+        M = np.eye(4)
+        M[:3, 3] = j["offset"]
+        for ch in j["channels"]:
+            v = frame[col]
+            col += 1
+            if ch.endswith("position"):  # in the parent's frame, wherever it is listed
+                M[AXES[ch[0]], 3] += v
+            else:
+                M = M @ rot(ch[0], v)
+        world.append(M if j["parent"] < 0 else world[j["parent"]] @ M)
+    return np.array([W[:3, 3] for W in world]), world
+
+
+def end_site_positions(joints, world, end_offsets) -> np.ndarray:
+    return np.array([(world[j] @ np.r_[off, 1.0])[:3] for j, off in end_offsets])
+
+
+# --------------------------------------------------------------------------- synthetic files
+def random_bvh(rng: np.random.Generator, n_joints: int = 9, frames: int = 40, dt: float = 1 / 60) -> tuple[str, dict]:
+    """A BVH text with a random tree, random channel orders, zero offsets, End Sites, root motion."""
+    parent = [-1] + [int(rng.integers(0, k)) for k in range(1, n_joints)]
+    offsets = rng.normal(size=(n_joints, 3))
+    offsets[rng.random(n_joints) < 0.25] = 0.0  # joints on top of their parent (CMU's hip joints)
+    offsets[0] = rng.normal(size=3)
+    channels = []
+    for j in range(n_joints):
+        rots = [f"{a}rotation" for a in rng.permutation(list("XYZ"))][: int(rng.integers(1, 4))]
+        if j == 0:
+            pos = [f"{a}position" for a in rng.permutation(list("XYZ"))]
+            channels.append(list(rng.permutation(pos + rots)))
+        else:
+            channels.append(rots)
+    kids = [[c for c in range(n_joints) if parent[c] == j] for j in range(n_joints)]
+    end_sites = {j: rng.normal(size=3) for j in range(n_joints) if not kids[j] or rng.random() < 0.2}
+    lines = ["HIERARCHY"]
+
+    def write(j: int, depth: int) -> None:
+        pad = "  " * depth
+        lines.append(f"{pad}{'ROOT' if j == 0 else 'JOINT'} j{j}")
+        lines.append(pad + "{")
+        lines.append(f"{pad}  OFFSET {' '.join(f'{v:.6f}' for v in offsets[j])}")
+        lines.append(f"{pad}  CHANNELS {len(channels[j])} {' '.join(channels[j])}")
+        for c in kids[j]:
+            write(c, depth + 1)
+        if j in end_sites:
+            lines.append(f"{pad}  End Site")
+            lines.append(pad + "  {")
+            lines.append(f"{pad}    OFFSET {' '.join(f'{v:.6f}' for v in end_sites[j])}")
+            lines.append(pad + "  }")
+        lines.append(pad + "}")
+
+    write(0, 0)
+    order = [int(line.split()[1][1:]) for line in lines if line.strip().startswith(("ROOT", "JOINT"))]
+    t = np.arange(frames) * dt
+    cols = []
+    for j in order:
+        for ch in channels[j]:
+            if ch.endswith("position"):
+                cols.append(rng.normal() + 0.5 * np.sin(3 * t + rng.random()))
+            else:  # big smooth swings, with a frame of exact rest
+                cols.append(rng.uniform(-170, 170) * np.sin(2 * t + rng.random()) * (t != t[frames // 2]))
+    data = np.array(cols).T
+    lines += ["MOTION", f"Frames: {frames}", f"Frame Time: {dt:.10f}"]
+    lines += [" ".join(f"{v:.6f}" for v in row) for row in data]
+    text = "\n".join(lines) + "\n"
+    return text, {"order": order, "end_sites": end_sites, "offsets": offsets, "parent": parent}
+
+
+def independent_positions(text: str, info: dict):
+    """Joint positions (F, J, 3) (file order) and End Site positions (F, E, 3) by the plain FK."""
+    joints, _, data, dt = parse_bvh(text)
+    order = info["order"]
+    ends = [(order.index(j), off) for j, off in info["end_sites"].items()]
+    P, E = [], []
+    for frame in data:
+        pos, world = bvh_fk(joints, frame)
+        P.append(pos)
+        E.append(end_site_positions(joints, world, [(k, np.round(off, 6)) for k, off in ends]))
+    names = [f"j{j}" for j in order] + [f"j{order[k]}/End" for k, _ in ends]
+    return np.concatenate([np.array(P), np.array(E)], axis=1), names, dt
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_converted_rig_puts_every_joint_where_bvh_fk_does(tmp_path, seed):
+    rng = np.random.default_rng(seed)
+    text, info = random_bvh(rng, n_joints=int(rng.integers(2, 12)))
+    path = tmp_path / "random.bvh"
+    path.write_text(text)
+    rig = kl.read_bvh(path)
+    expected, names, dt = independent_positions(text, info)
+    got = rig.joint_positions()
+    index = [list(rig.joints).index(n) for n in names]
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(got[:, index], expected, rtol=0, atol=1e-9 * scale)
+    assert set(rig.joints) == set(names)
+    np.testing.assert_allclose(np.diff(rig.frame_times), dt, rtol=1e-9)
+    # the course's representation: canonical bones along +x, angles are twist-bend-twist
+    assert np.allclose(rig.skeleton.rest_T[:, 3], [0, 0, 0, 1])
+    assert [rig.skeleton.names[rig.joints[f"j{j}"][0]] for j in info["order"]] == [f"j{j}" for j in info["order"]]
+
+
+def test_angles_are_continuous_and_do_not_flip_through_the_singularity(tmp_path):
+    # A two-bone arm along +x; the elbow bends about z straight through its rest pose (the
+    # twist-bend-twist singularity) and the shoulder twists past ±180°.
+    t = np.arange(240) / 120
+    elbow = 60 * np.sin(2 * np.pi * t)  # through 0 twice
+    shoulder = 400 * t  # past 180 and 360
+    text = "\n".join(
+        [
+            "HIERARCHY", "ROOT a", "{", "OFFSET 0 0 0", "CHANNELS 3 Xrotation Yrotation Zrotation",
+            "JOINT b", "{", "OFFSET 1 0 0", "CHANNELS 3 Zrotation Xrotation Yrotation",
+            "End Site", "{", "OFFSET 1 0 0", "}", "}", "}",
+            "MOTION", f"Frames: {len(t)}", "Frame Time: 0.0083333333",
+            *(f"{s:.9f} 0 0 {e:.9f} 0 0" for s, e in zip(shoulder, elbow, strict=True)),
+        ]
+    )  # fmt: skip
+    path = tmp_path / "arm.bvh"
+    path.write_text(text)
+    rig = kl.read_bvh(path)
+    angles = rig.animation.sample(rig.frame_times)  # (F, 2, 3)
+    step = np.abs(np.diff(angles, axis=0)).max(axis=(0, 2))
+    assert step.max() < 5.0, step  # the motion moves ≤ 3.4° per frame; no 180° jumps
+    # the elbow bend is θ2 (up to the sign convention of the chosen solution)
+    assert np.allclose(np.abs(angles[:, 1, 1]), np.abs(elbow), atol=1e-9)
+    assert angles[:, 0].max() - angles[:, 0].min() > 380  # the shoulder twist is unwrapped
+
+
+@pytest.mark.parametrize(
+    ("edit", "expected"),
+    [
+        (lambda s: s.rsplit("\n", 3)[0] + "\n", r"line \d+: the motion ends after \d+ frames; 'Frames:' says 40"),
+        (lambda s: s.replace("Zrotation", "Wrotation", 1), r"line \d+: joint j\d+: unknown channel 'Wrotation'"),
+        (lambda s: _edit_frame(s, 5, lambda v: v[:-1]), r"line \d+: frame 5 has \d+ values; expected \d+"),
+        (lambda s: _edit_frame(s, 7, lambda v: [*v[:2], "1.2.3", *v[3:]]), r"frame 7, value 3 of \d+ \(j0 \w+\): .1"),
+        (lambda s: _edit_frame(s, 2, lambda v: ["nan", *v[1:]]), r"frame 2, value 1 of \d+ .*'nan' is not a finite"),
+        (lambda s: s.replace("Frame Time:", "Frame Tim:"), r"line \d+: expected 'Frame Time: \.\.\.'"),
+        (lambda s: s.replace("OFFSET", "OFFSET x", 1), r"line 4: joint j0 OFFSET x: 'x' is not a number"),
+        (lambda s: s.replace("MOTION", "MOTON"), "no MOTION line"),
+    ],
+)  # fmt: skip
+def test_bad_files_name_the_file_line_and_field(tmp_path, edit, expected):
+    text, _ = random_bvh(np.random.default_rng(3), n_joints=4)
+    path = tmp_path / "bad.bvh"
+    path.write_text(edit(text))
+    with pytest.raises(kl.RigFileError, match=expected) as info:
+        kl.read_bvh(path)
+    assert str(path) in str(info.value)
+
+
+def _edit_frame(text: str, k: int, change) -> str:
+    """``text`` with the values of frame ``k`` replaced by ``change(values)``."""
+    head, motion = text.split("MOTION\n")
+    lines = motion.splitlines()
+    lines[2 + k] = " ".join(change(lines[2 + k].split()))
+    return head + "MOTION\n" + "\n".join(lines) + "\n"
+
+
+def test_moving_non_root_joint_is_refused(tmp_path):
+    text = "\n".join(
+        ["HIERARCHY", "ROOT a", "{", "OFFSET 0 0 0", "CHANNELS 1 Zrotation", "JOINT b", "{", "OFFSET 1 0 0",
+         "CHANNELS 2 Xposition Zrotation", "End Site", "{", "OFFSET 1 0 0", "}", "}", "}",
+         "MOTION", "Frames: 2", "Frame Time: 0.1", "0 0 0", "0 0.5 0"]
+    )  # fmt: skip
+    path = tmp_path / "stretch.bvh"
+    path.write_text(text)
+    with pytest.raises(kl.RigFileError, match=r"line 6: joint b has a Xposition channel that changes over time"):
+        kl.read_bvh(path)
+
+
+def test_real_clip_matches_its_own_fk():
+    """A CMU motion-capture clip (see tests/data/README.md): 31 joints, CMU's channel orders."""
+    text = CLIP.read_text()
+    rig = kl.read_bvh(CLIP)
+    joints, ends, data, dt = parse_bvh(text)
+    assert len(rig.frame_times) == len(data) and rig.frame_time == pytest.approx(dt)
+    names = [j["name"] for j in joints] + [f"{joints[e['parent']]['name']}/End" for e in ends]
+    index = [list(rig.joints).index(n) for n in names]
+    got = rig.joint_positions()[:, index]
+    expected = []
+    for frame in data:
+        pos, world = bvh_fk(joints, frame)
+        expected.append(np.vstack([pos, end_site_positions(joints, world, [(e["parent"], e["offset"]) for e in ends])]))
+    expected = np.array(expected)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+    assert np.ptp(rig.root_translation[:, 2]) > 5  # the actor walks
+    # continuity: no joint angle jumps more than 40° between frames at 30 fps
+    angles = rig.animation.sample(rig.frame_times)
+    assert np.abs(np.diff(angles, axis=0)).max() < 40
+
+
+@pytest.mark.parametrize("name", ["robot-arm", "character"])
+def test_write_bvh_round_trip_of_a_course_rig(tmp_path, name):
+    rig = kl.demo_rig(name)
+    path = tmp_path / f"{name}.bvh"
+    kl.write_bvh(rig, path, fps=24)
+    back = kl.read_bvh(path)
+    t = back.frame_times
+    T = kl.forward_kinematics(rig.skeleton, rig.animation.sample(t))
+    expected = kl.tails(rig.skeleton, T=T)  # every bone's joint (its tail) ...
+    got = back.joint_positions(t)[:, [list(back.joints).index(n) for n in rig.skeleton.names]]
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+    leaves = [i for i, kids in enumerate(rig.skeleton.children) if not kids]  # ... and the leaves' tips
+    tips = back.joint_positions(t)[:, [list(back.joints).index(f"{rig.skeleton.names[i]}/End") for i in leaves]]
+    np.testing.assert_allclose(tips, kl.tips(rig.skeleton, leaves, T=T), atol=1e-9)
+
+
+def test_write_bvh_round_trip_keeps_root_motion(tmp_path):
+    rig = kl.read_bvh(CLIP)
+    path = tmp_path / "again.bvh"
+    kl.write_bvh(rig, path)
+    back = kl.read_bvh(path)
+    order = [list(back.joints).index(n) for n in rig.joints]
+    np.testing.assert_allclose(back.joint_positions()[:, order], rig.joint_positions(), atol=1e-8)
