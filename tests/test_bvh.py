@@ -248,9 +248,18 @@ def test_real_clip_matches_its_own_fk():
     expected = np.array(expected)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
     assert np.ptp(rig.root_translation[:, 2]) > 5  # the actor walks
-    # continuity: no joint angle jumps more than 40° between frames at 30 fps
+    # No flips between the two solutions (θ1 + 180, -θ2, θ3 + 180): the bend changes sign only
+    # where the rotation passes closer to the singularity θ2 = 0 than it turns in one frame. (Near
+    # it the twists θ1, θ3 may swing fast: there only θ1 + θ3 is well defined.)
     angles = rig.animation.sample(rig.frame_times)
-    assert np.abs(np.diff(angles, axis=0)).max() < 40
+    R = kl.euler_angles_to_rotation(angles)
+    cos = (np.einsum("fbij,fbij->fb", R[1:], R[:-1]) - 1) / 2
+    turned = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    bend = angles[..., 1]
+    far = np.minimum(np.abs(bend[1:]), np.abs(bend[:-1])) > turned + 1e-6
+    twist_jump = np.abs((np.diff(angles[..., [0, 2]], axis=0) + 180) % 360 - 180).min(axis=-1) > 135
+    assert not (far & ((bend[1:] * bend[:-1] < 0) | twist_jump)).any()
+    assert np.abs(np.diff(angles, axis=0)).max() < 180  # unwrapped
 
 
 @pytest.mark.parametrize("name", ["robot-arm", "character"])
