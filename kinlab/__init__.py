@@ -31,6 +31,7 @@ from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .rig import Rig
 from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
 from .rigs.bvh import BVHError, read_bvh, write_bvh
+from .rigs.gltf import write_gltf
 from .rigs.mocap import MocapRig, posed_transforms, root_transforms
 from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
@@ -93,7 +94,7 @@ __all__ = [
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
     "demo_rig", "demo_rigs", "tube_mesh",
     # motion capture
-    "read_bvh", "write_bvh", "BVHError", "MocapRig", "posed_transforms", "root_transforms",
+    "read_bvh", "write_bvh", "write_gltf", "BVHError", "MocapRig", "posed_transforms", "root_transforms",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
     "solve_ik", "solve_ik_batch", "IKResult",
