@@ -33,6 +33,7 @@ from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh
 from .rigs.bvh import BVHError, read_bvh, write_bvh
 from .rigs.gltf import write_gltf
 from .rigs.mocap import MocapRig, posed_transforms, root_transforms
+from .rigs.retarget import CMU_TO_CHARACTER, leg_length, retarget
 from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
@@ -95,6 +96,7 @@ __all__ = [
     "demo_rig", "demo_rigs", "tube_mesh",
     # motion capture
     "read_bvh", "write_bvh", "write_gltf", "BVHError", "MocapRig", "posed_transforms", "root_transforms",
+    "retarget", "leg_length", "CMU_TO_CHARACTER",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
     "solve_ik", "solve_ik_batch", "IKResult",

@@ -120,6 +120,35 @@ def _cmd_weights(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from .rigs.bvh import read_bvh, write_bvh
+    from .rigs.files import write_rig
+    from .rigs.gltf import write_gltf
+
+    src, dst = Path(args.input), Path(args.output)
+    readers = {".json": read_rig, ".bvh": read_bvh}
+    writers = {
+        ".glb": lambda r, p: write_gltf(r, p, fps=args.fps),
+        ".gltf": lambda r, p: write_gltf(r, p, fps=args.fps),
+        ".bvh": lambda r, p: write_bvh(r, p, fps=args.fps),
+        ".json": lambda r, p: write_rig(r, p),
+    }
+    if src.suffix.lower() not in readers:
+        raise KinlabValueError(f"{src}: can read {', '.join(readers)} files, not {src.suffix or 'no suffix'}")
+    if dst.suffix.lower() not in writers:
+        raise KinlabValueError(f"{dst}: can write {', '.join(writers)} files, not {dst.suffix or 'no suffix'}")
+    rig = readers[src.suffix.lower()](src)
+    if dst.suffix.lower() == ".json" and src.suffix.lower() == ".bvh":
+        print("warning: the course's JSON has no root motion; the root translation is left out", file=sys.stderr)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        writers[dst.suffix.lower()](rig, dst)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    print(f"wrote {dst.resolve()}: {rig.skeleton.n_bones} bones, {rig.animation.n_keys} keys")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="kinlab", description="kinlab: character animation and kinematics for teaching."
@@ -152,6 +181,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="animated GIF to write (default ./RIG.gif)")
     p.add_argument("--render-fps", type=float, default=24.0, help="frames per second of the rendered animation")
     p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("convert", help="convert a rig: course .json or .bvh in; .glb, .gltf, .json or .bvh out")
+    p.add_argument("input", help="rig file to read (.json course rig or .bvh motion capture)")
+    p.add_argument("output", help="file to write; its suffix picks the format (.glb, .gltf, .json, .bvh)")
+    p.add_argument("--fps", type=float, help="frames/keys per second when baking (default: the clip's own, else 30)")
+    p.set_defaults(func=_cmd_convert)
 
     p = sub.add_parser("rigs", help="list the built-in demo rigs")
     p.set_defaults(func=_cmd_rigs)

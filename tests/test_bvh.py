@@ -285,3 +285,84 @@ def test_write_bvh_round_trip_keeps_root_motion(tmp_path):
     back = kl.read_bvh(path)
     order = [list(back.joints).index(n) for n in rig.joints]
     np.testing.assert_allclose(back.joint_positions()[:, order], rig.joint_positions(), atol=1e-8)
+
+
+# --------------------------------------------------------------------------- retargeting
+def test_retarget_onto_itself_is_exact():
+    clip = kl.read_bvh(CLIP)
+    moved = kl.retarget(clip, clip)
+    order = [list(moved.skeleton.names).index(n) for n in clip.skeleton.names]
+    T0 = kl.posed_transforms(clip, clip.frame_times)
+    T1 = kl.posed_transforms(moved, clip.frame_times)[:, order]
+    np.testing.assert_allclose(T1, T0, atol=1e-9)
+
+
+def test_retarget_carries_rotations_through_other_bone_frames():
+    """A target twice the size whose bones have other twists (other rest frames): every joint
+    lands at twice the source's position, root travel included (legs are twice as long)."""
+    clip = kl.read_bvh(CLIP)
+    s = clip.skeleton
+    rng = np.random.default_rng(5)
+    rest = s.rest_T.copy()
+    rest[:, :3, :3] = rest[:, :3, :3] @ kl.axis_rotation("x", rng.uniform(-180, 180, s.n_bones))
+    rest[:, :3, 3] *= 2
+    big = kl.Rig(kl.Skeleton(s.parent, rest, 2 * s.length, names=[f"big_{n}" for n in s.names]), name="big")
+    moved = kl.retarget(clip, big, mapping={f"big_{n}": n for n in s.names})
+    got = kl.tails(big.skeleton, T=kl.posed_transforms(moved, clip.frame_times))
+    expected = kl.tails(s, T=kl.posed_transforms(clip, clip.frame_times))
+    np.testing.assert_allclose(got, 2 * expected, atol=1e-9 * np.abs(expected).max())
+    assert kl.leg_length(big.skeleton) == pytest.approx(2 * kl.leg_length(s))
+
+
+def test_retarget_a_walk_onto_the_demo_character():
+    clip = kl.read_bvh(CLIP)
+    char = kl.demo_rig("character")
+    walk = kl.retarget(clip, char, kl.CMU_TO_CHARACTER)
+    assert walk.vertices is char.vertices and np.isfinite(walk.animation.sample(walk.frame_times)).all()
+
+    # the knee bends as the actor's does (thigh and shin rest nearly parallel in both rigs)
+    def knee(rig, thigh, shin):
+        T = kl.posed_transforms(rig, clip.frame_times)
+        ids = [rig.skeleton.names.index(thigh), rig.skeleton.names.index(shin)]
+        d = T[:, ids, :3, :3] @ rig.skeleton.rest_T[ids, :3, 0][None, :, :, None]
+        return np.degrees(np.arccos(np.clip(np.einsum("fi,fi->f", d[:, 0, :, 0], d[:, 1, :, 0]), -1, 1)))
+
+    bend = knee(clip, "LeftUpLeg", "LeftLeg")
+    assert np.ptp(bend) > 20  # the clip really bends the knee
+    np.testing.assert_allclose(knee(walk, "l_thigh", "l_shin"), bend, atol=1.0)
+    # root travel scaled by the leg lengths
+    scale = kl.leg_length(char.skeleton) / kl.leg_length(clip.skeleton)
+    np.testing.assert_allclose(walk.root_translation, scale * clip.root_translation, atol=1e-9)
+
+
+def test_retarget_mapping_errors():
+    clip, char = kl.read_bvh(CLIP), kl.demo_rig("character")
+    with pytest.raises(kl.KinlabValueError, match="no bone names in common"):
+        kl.retarget(clip, char)
+    with pytest.raises(kl.KinlabValueError, match=r"mapping\['pelvis'\] = 'Hip' is not a bone of the clip"):
+        kl.retarget(clip, char, {"pelvis": "Hip"})
+    with pytest.raises(kl.KinlabValueError, match="target bone 'tail' is not in the rig"):
+        kl.retarget(clip, char, {"tail": "Hips"})
+
+
+# --------------------------------------------------------------------------- kinlab convert
+def test_convert_command(tmp_path, capsys):
+    from kinlab.cli import main
+
+    kl.write_rig(kl.demo_rig("robot-arm"), tmp_path / "arm.json")
+    for src, dst in [
+        ("arm.json", "arm.glb"),
+        ("arm.json", "arm.bvh"),
+        (str(CLIP), "walk.gltf"),
+        (str(CLIP), "walk.json"),
+    ]:
+        assert main(["convert", str(tmp_path / src), str(tmp_path / dst)]) == 0
+        assert (tmp_path / dst).stat().st_size > 0
+    back = kl.read_bvh(tmp_path / "arm.bvh")
+    rig = kl.read_rig(tmp_path / "arm.json")
+    T = kl.forward_kinematics(rig.skeleton, rig.animation.sample(back.frame_times))
+    got = back.joint_positions()[:, [list(back.joints).index(n) for n in rig.skeleton.names]]
+    np.testing.assert_allclose(got, kl.tails(rig.skeleton, T=T), atol=1e-9)
+    assert "no root motion" in capsys.readouterr().err
+    assert main(["convert", str(tmp_path / "arm.json"), str(tmp_path / "arm.fbx")]) == 1
+    assert "can write .glb, .gltf, .bvh, .json files, not .fbx" in capsys.readouterr().err

@@ -6,6 +6,7 @@ from .demo import demo_rig, demo_rigs, tube_mesh
 from .files import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
 from .gltf import write_gltf
 from .mocap import MocapRig, posed_transforms, root_transforms
+from .retarget import CMU_TO_CHARACTER, leg_length, retarget
 
 __all__ = [
     "read_rig",
@@ -21,6 +22,9 @@ __all__ = [
     "write_bvh",
     "BVHError",
     "write_gltf",
+    "retarget",
+    "leg_length",
+    "CMU_TO_CHARACTER",
     "MocapRig",
     "posed_transforms",
     "root_transforms",
