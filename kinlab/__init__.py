@@ -28,6 +28,7 @@ from .ik import (
     solve_ik_batch,
 )
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
+from .principles import bouncing_ball, follow_through, spring_follow, squash_stretch
 from .rig import Rig
 from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
 from .rigs.bvh import BVHError, read_bvh, write_bvh
@@ -91,6 +92,8 @@ __all__ = [
     # keyframes
     "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation",
     "ease_in", "ease_out", "ease_in_out", "smoothstep", "Animation", "INTERPOLATIONS",
+    # animation principles
+    "squash_stretch", "bouncing_ball", "spring_follow", "follow_through",
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
     "demo_rig", "demo_rigs", "tube_mesh",
