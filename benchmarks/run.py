@@ -26,8 +26,9 @@ import _common  # first: puts the source tree on sys.path
 import bench_fk
 import bench_ik
 import bench_lbs
+import bench_mocap
 
-SUITES = {"lbs": bench_lbs, "fk": bench_fk, "ik": bench_ik}
+SUITES = {"lbs": bench_lbs, "fk": bench_fk, "ik": bench_ik, "mocap": bench_mocap}
 RESULTS = Path(__file__).with_name("RESULTS.md")
 BEGIN, END = "<!-- benchmarks/run.py: begin -->", "<!-- benchmarks/run.py: end -->"
 

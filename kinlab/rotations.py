@@ -176,7 +176,9 @@ def rotation_to_euler_angles(R: ArrayLike, continuous: bool = False) -> np.ndarr
     # The bend is singular where the bone axis is (anti)parallel to its rest direction; there
     # only θ1 ± θ3 is defined, and a tiny sin θ2 leaves θ3 to rounding noise.
     singular = np.abs(np.sin(a[..., 1])) < 1e-12
-    for k in range(a.shape[1]):
+    regular = ~singular.any(axis=0)
+    a[:, regular] = _branches(a[:, regular])  # every frame regular: all such elements at once
+    for k in np.flatnonzero(~regular).tolist():
         a[:, k] = _continuous_track(a[:, k], flat_R[:, k], singular[:, k])
     return np.rad2deg(np.unwrap(a, axis=0).reshape(R.shape[:-2] + (3,)))
 
@@ -194,8 +196,22 @@ def _flip(a: np.ndarray) -> np.ndarray:
     return np.stack([a[..., 0] + np.pi, -a[..., 1], a[..., 2] + np.pi], axis=-1)
 
 
-def _angle_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.abs(np.angle(np.exp(1j * (a - b)))).sum(axis=-1)
+def _angle_distance(a: np.ndarray, b: np.ndarray | float) -> np.ndarray:
+    """Sum over the last axis of the wrapped angle differences |a - b| (radians)."""
+    return np.abs(np.remainder(a - b + np.pi, 2 * np.pi) - np.pi).sum(axis=-1)
+
+
+def _branches(g: np.ndarray) -> np.ndarray:
+    """Principal angles (F, ..., 3) (radians), each frame on the solution nearest the previous one."""
+    if len(g) == 0:
+        return g
+    # Flipping both frames keeps their distance, so whether frame f flips relative to frame
+    # f-1 depends on the principal values only: the choices are a running parity.
+    toggle = _angle_distance(_flip(g[1:]), g[:-1]) < _angle_distance(g[1:], g[:-1])
+    # Start on the solution with the smaller angles (the one nearest the rest pose).
+    start = _angle_distance(_flip(g[0]), 0.0) < _angle_distance(g[0], 0.0)
+    parity = np.concatenate([np.zeros((1,) + toggle.shape[1:], bool), np.cumsum(toggle, axis=0) % 2 == 1]) ^ start
+    return np.where(parity[..., None], _flip(g), g)
 
 
 def _continuous_track(a: np.ndarray, R: np.ndarray, singular: np.ndarray) -> np.ndarray:
@@ -203,14 +219,7 @@ def _continuous_track(a: np.ndarray, R: np.ndarray, singular: np.ndarray) -> np.
     good = np.flatnonzero(~singular)
     out = a.copy()
     if good.size:
-        g = a[good]
-        # Flipping both frames keeps their distance, so whether frame f flips relative to frame
-        # f-1 depends on the principal values only: the choices are a running parity.
-        toggle = _angle_distance(_flip(g[1:]), g[:-1]) < _angle_distance(g[1:], g[:-1])
-        # Start on the solution with the smaller angles (the one nearest the rest pose).
-        start = _angle_distance(_flip(g[0]), 0.0) < _angle_distance(g[0], 0.0)
-        parity = np.concatenate([[False], np.cumsum(toggle) % 2 == 1]) ^ start
-        out[good] = np.where(parity[:, None], _flip(g), g)
+        out[good] = _branches(a[good])
     if singular.any():
         # Keep the twist θ3 of the nearest earlier regular frame (or the first one), and give
         # the rest of the rotation to θ1, which then rebuilds R exactly.

@@ -18,9 +18,9 @@ parent's tip), and an End Site of a joint that also has child joints gets a bone
 
 from __future__ import annotations
 
+import io
 import os
 import re
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +29,7 @@ import numpy as np
 from ..animation import Animation
 from ..errors import RigFileError
 from ..rig import Rig
-from ..rotations import axis_rotation, euler_angles_to_rotation, rotation_to_euler_angles
+from ..rotations import euler_angles_to_rotation, quaternion_to_rotation, rotation_to_euler_angles
 from ..skeleton import Skeleton, rest_transform
 from .files import _atomic_write
 from .mocap import MocapRig, root_transforms
@@ -192,50 +192,27 @@ def _header_value(path: Path, lines: list[str], k: int, key: str, line: int, int
 
 
 def _motion(path: Path, data: str, frames: int, n_channels: int, first_line: int, joints: list[_Joint]) -> np.ndarray:
-    """The (frames, n_channels) block, with per-line checks that cost a few vectorised passes."""
-    raw = np.frombuffer(data.encode(), dtype=np.uint8)
-    newline = raw == 10
-    space = newline | (raw == 32) | (raw == 9) | (raw == 13)
-    starts = np.flatnonzero(~space & np.concatenate([[True], space[:-1]]))  # first byte of each token
-    line_of = np.cumsum(newline)[starts]  # 0-based line (within data) of each token
-    counts = np.bincount(line_of, minlength=int(line_of[-1]) + 1 if line_of.size else 0)
-    used = np.flatnonzero(counts)  # non-empty lines
-    if len(used) < frames:
-        raise BVHError(
-            f"{path}: line {first_line + (int(used[-1]) + 1 if len(used) else 0)}: the motion ends after "
-            f"{len(used)} frames; 'Frames:' says {frames} (truncated file?)"
-        )
-    if len(used) > frames:
-        raise BVHError(
-            f"{path}: line {first_line + int(used[frames])}: data after the {frames} frames that 'Frames:' declares"
-        )
-    bad = np.flatnonzero(counts[used] != n_channels)
-    if bad.size:
-        k = int(bad[0])
-        raise BVHError(
-            f"{path}: line {first_line + int(used[k])}: frame {k} has {counts[used[k]]} values; expected "
-            f"{n_channels} (the CHANNELS of the hierarchy add up to {n_channels})"
-        )
+    """The (frames, n_channels) block; anything off is diagnosed line by line by :func:`_diagnose`."""
     try:
-        with warnings.catch_warnings():
-            # fromstring stops at a bad token: older numpy warns (DeprecationWarning), newer raises
-            warnings.simplefilter("ignore", DeprecationWarning)
-            values = np.fromstring(data, sep=" ")
+        values = np.loadtxt(io.StringIO(data), ndmin=2)  # numpy's C parser; rejects ragged rows
     except ValueError:
-        values = np.zeros(0)
-    if values.size != frames * n_channels or not np.isfinite(values).all():
-        _bad_number(path, data, first_line, n_channels, joints)
-    return values.reshape(frames, n_channels)
+        values = None
+    if values is None or values.shape != (frames, n_channels) or not np.isfinite(values).all():
+        _diagnose(path, data, frames, n_channels, first_line, joints)
+    return values
 
 
-def _bad_number(path: Path, data: str, first_line: int, n_channels: int, joints: list[_Joint]) -> None:
-    """Find and report the first value of the motion block that is not a finite number."""
+def _diagnose(path: Path, data: str, frames: int, n_channels: int, first_line: int, joints: list[_Joint]) -> None:
+    """Find and report the first problem of the motion block: frame count, value count, a bad number."""
     names = [f"{j.name} {ch}" for j in joints for ch in j.channels]
-    frame = 0
-    for n, line in enumerate(data.split("\n")):
-        if not line.strip():
-            continue
-        for k, tok in enumerate(line.split()):
+    lines = [(n, line.split()) for n, line in enumerate(data.split("\n")) if line.strip()]
+    for frame, (n, values) in enumerate(lines[:frames]):
+        if len(values) != n_channels:
+            raise BVHError(
+                f"{path}: line {first_line + n}: frame {frame} has {len(values)} values; expected {n_channels} "
+                f"(the CHANNELS of the hierarchy add up to {n_channels})"
+            )
+        for k, tok in enumerate(values):
             try:
                 ok = np.isfinite(float(tok))
             except ValueError:
@@ -245,8 +222,16 @@ def _bad_number(path: Path, data: str, first_line: int, n_channels: int, joints:
                     f"{path}: line {first_line + n}: frame {frame}, value {k + 1} of {n_channels} ({names[k]}): "
                     f"{tok!r} is not a finite number"
                 )
-        frame += 1
-    raise BVHError(f"{path}: the motion block could not be read as numbers")
+    if len(lines) < frames:
+        last = first_line + (lines[-1][0] + 1 if lines else 0)
+        raise BVHError(
+            f"{path}: line {last}: the motion ends after {len(lines)} frames; 'Frames:' says {frames} (truncated file?)"
+        )
+    if len(lines) > frames:
+        raise BVHError(
+            f"{path}: line {first_line + lines[frames][0]}: data after the {frames} frames that 'Frames:' declares"
+        )
+    raise BVHError(f"{path}: line {first_line}: the motion block could not be read as numbers")
 
 
 # --------------------------------------------------------------------------- conversion
@@ -277,7 +262,7 @@ def read_bvh(path: PathLike, name: str | None = None) -> MocapRig:
         _add_bone(
             names, parent, rest_T, length, joint.name, p_bone, rest[j], tip, rest_T[p_bone] if p_bone >= 0 else None
         )
-        tracks_R.append((bone_of[j], rotation[:, j]))
+        tracks_R.append((bone_of[j], j))
         if joint.end_site is not None:
             end = rest[j] + joint.end_site
             if np.allclose(tip, end, rtol=0, atol=_ZERO):
@@ -287,10 +272,11 @@ def read_bvh(path: PathLike, name: str | None = None) -> MocapRig:
                 _add_bone(names, parent, rest_T, length, f"{joint.name}_End", bone_of[j], rest[j], end, rest_T[-1])
     skeleton = Skeleton(parent, np.array(rest_T), length, weight_index=np.full(len(names), -1), names=names)
     times = np.arange(frames) * dt
-    tracks = {}
-    for bone, R in tracks_R:
-        Q = skeleton.rest_T[bone, :3, :3]
-        tracks[bone] = (times, rotation_to_euler_angles(Q.T @ R @ Q, continuous=True))
+    bones = np.array([b for b, _ in tracks_R])
+    Q = skeleton.rest_T[bones, :3, :3]
+    local = np.einsum("bji,fbjk,bkl->fbil", Q, rotation, Q, optimize=True)  # Qᵀ R Q per bone and frame
+    angles = rotation_to_euler_angles(local, continuous=True)
+    tracks = {int(b): (times, angles[:, k]) for k, b in enumerate(bones)}
     animation = Animation(len(names), tracks, interpolation="linear")
     return MocapRig(
         skeleton,
@@ -309,31 +295,42 @@ def _local_motion(path: Path, joints: list[_Joint], motion: np.ndarray) -> tuple
     course's bones rotate about their tails and cannot stretch.
     """
     frames = motion.shape[0]
-    rotation = np.broadcast_to(np.eye(3), (frames, len(joints), 3, 3)).copy()
     translation = np.zeros((frames, 3))
+    # Rotations composed as quaternions (a product in channel order per joint, then one
+    # conversion to matrices for all joints): far cheaper than 3x3 products per channel.
+    q = np.zeros((frames, len(joints), 4))
+    q[..., 0] = 1.0
     for j, joint in enumerate(joints):
-        R = None
         for k, ch in enumerate(joint.channels):
             column = motion[:, joint.first_channel + k]
             axis = "xyz".index(ch[0].lower())
-            if ch.endswith("position"):
-                if j == 0:
-                    translation[:, axis] = column
-                elif np.ptp(column) > 0:
-                    raise BVHError(
-                        f"{path}: line {joint.line}: joint {joint.name} has a {ch} channel that changes over "
-                        f"time ({column.min():g} .. {column.max():g}); kinlab's bones only rotate, so only the "
-                        "root may move"
-                    )
-                else:
-                    joint.offset = joint.offset.copy()
-                    joint.offset[axis] += column[0]
+            if ch.endswith("rotation"):
+                half = np.deg2rad(column) / 2
+                factor = np.zeros((frames, 4))
+                factor[:, 0], factor[:, 1 + axis] = np.cos(half), np.sin(half)
+                q[:, j] = _quaternion_product(q[:, j], factor)
+            elif j == 0:
+                translation[:, axis] = column
+            elif np.ptp(column) > 0:
+                raise BVHError(
+                    f"{path}: line {joint.line}: joint {joint.name} has a {ch} channel that changes over "
+                    f"time ({column.min():g} .. {column.max():g}); kinlab's bones only rotate, so only the "
+                    "root may move"
+                )
             else:
-                Rk = axis_rotation(ch[0].lower(), column)
-                R = Rk if R is None else R @ Rk
-        if R is not None:
-            rotation[:, j] = R
+                joint.offset = joint.offset.copy()
+                joint.offset[axis] += column[0]
+    rotation = quaternion_to_rotation(q)
     return translation, rotation
+
+
+def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products ``a · b`` of (..., 4) quaternions (w, x, y, z): R(a·b) = R(a) · R(b)."""
+    w1, v1, w2, v2 = a[..., 0], a[..., 1:], b[..., 0], b[..., 1:]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = w1 * w2 - np.einsum("...i,...i->...", v1, v2)
+    out[..., 1:] = w1[..., None] * v2 + w2[..., None] * v1 + np.cross(v1, v2)
+    return out
 
 
 def _tip(joint: _Joint, joints: list[_Joint], tail: np.ndarray) -> np.ndarray:
