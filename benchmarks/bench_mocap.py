@@ -2,6 +2,7 @@
 300-frame .glb.
 
     python benchmarks/bench_mocap.py            # prints, and writes its section of RESULTS.md
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_mocap.py --cpu-time   # on a busy shared machine
     python benchmarks/run.py --only mocap       # the same section inside run.py's report
 
 Baselines measured in the same run: ``np.loadtxt`` of the BVH's numbers alone (the parse that any
@@ -17,7 +18,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _common import Section, Target, compare, fmt_time, machine, table
+from _common import CLOCK, Section, Target, compare, fmt_time, machine, table, use_cpu_time
 
 import kinlab as kl
 
@@ -150,13 +151,17 @@ def run(quick: bool = False) -> Section:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="smaller problems; print only")
+    p.add_argument("--cpu-time", action="store_true", help="time with this process's CPU time (immune to other load)")
     args = p.parse_args()
+    if args.cpu_time:
+        use_cpu_time()
     date = subprocess.run(["date", "-u"], capture_output=True, text=True, check=False).stdout.strip()
     sec = run(quick=args.quick)
     text = "\n\n".join(
         [
             "## Motion capture and glTF (`benchmarks/bench_mocap.py`)",
-            f"Measured {date} with `python benchmarks/bench_mocap.py` from the repository root. Machine:",
+            f"Measured {date} with `{' '.join(['python', 'benchmarks/bench_mocap.py', *sys.argv[1:]])}` from the "
+            f"repository root, timed by {CLOCK['name']}. Machine:",
             machine(),
             sec.markdown(),
         ]

@@ -23,7 +23,7 @@ pytest.importorskip("pyvista", reason="the notebooks need the jupyter extra: pip
 
 def test_every_notebook_is_here():
     names = [p.stem for p in NOTEBOOKS]
-    assert [n[:2] for n in names] == ["00", "01", "02", "03", "04", "05"], names
+    assert [n[:2] for n in names] == ["00", "01", "02", "03", "04", "05", "06", "07"], names
 
 
 def test_notebooks_run_and_checked_outputs_match(tmp_path):

@@ -209,7 +209,7 @@ def _influences(rig: Rig, max_influences: int | None) -> tuple[np.ndarray, np.nd
             f"weights pruned to {keep} influences per vertex: {int((dropped > 0).sum())} of {len(W)} vertices lost "
             f"weight, at most {worst:.3g} of a vertex's weight (the rest renormalised to sum to 1)",
             KinlabWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
     off = np.abs(total + orphan - 1.0)
     if (orphan > 0).any() or (off > 1e-6).any():
@@ -218,7 +218,7 @@ def _influences(rig: Rig, max_influences: int | None) -> tuple[np.ndarray, np.nd
             f"(largest deviation {float(np.maximum(off, orphan).max()):.3g}); glTF needs normalised weights, so they "
             "are renormalised and those vertices move differently from kinlab's linear blend skinning",
             KinlabWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
     s = chosen.sum(axis=1, keepdims=True)
     chosen = np.where(s > 0, chosen / np.where(s > 0, s, 1.0), np.eye(chosen.shape[1])[0])
