@@ -35,7 +35,7 @@ from .rigs.bvh import BVHError, read_bvh, write_bvh
 from .rigs.gltf import write_gltf
 from .rigs.mocap import MocapRig, posed_transforms, root_transforms
 from .rigs.retarget import CMU_TO_CHARACTER, leg_length, retarget
-from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
+from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform, rotation_to_euler_angles
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
     check_weights,
@@ -83,7 +83,7 @@ __all__ = [
     "KinlabError", "KinlabValueError", "KinlabTypeError", "ShapeError", "SkeletonError",
     "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
     # rotations, skeletons, forward kinematics
-    "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
+    "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform", "rotation_to_euler_angles",
     "Skeleton", "rest_transform", "copy_skeleton_at",
     "forward_kinematics", "transformed_tips", "tips", "tails",
     # skinning

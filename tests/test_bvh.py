@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kinlab as kl
 
@@ -366,3 +368,14 @@ def test_convert_command(tmp_path, capsys):
     assert "no root motion" in capsys.readouterr().err
     assert main(["convert", str(tmp_path / "arm.json"), str(tmp_path / "arm.fbx")]) == 1
     assert "can write .glb, .gltf, .bvh, .json files, not .fbx" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- the inverse of the Euler angles
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-720, 720), min_size=3, max_size=3), st.sampled_from([0.0, 1e-13, 1e-7, 180.0]))
+def test_rotation_to_euler_angles_rebuilds_the_rotation(angles, bend):
+    a = np.array([angles, [angles[0], bend, angles[2]]])  # a general and a (near-)singular bend
+    R = kl.euler_angles_to_rotation(a)
+    np.testing.assert_allclose(kl.euler_angles_to_rotation(kl.rotation_to_euler_angles(R)), R, atol=1e-12)
+    b = kl.rotation_to_euler_angles(R)
+    assert (b[:, 1] >= 0).all() and (b[:, 1] <= 180).all() and (np.abs(b[:, [0, 2]]) <= 180).all()
