@@ -31,7 +31,7 @@ from ..errors import RigFileError
 from ..rig import Rig
 from ..rotations import euler_angles_to_rotation, quaternion_to_rotation, rotation_to_euler_angles
 from ..skeleton import Skeleton, rest_transform
-from .files import _atomic_write
+from ._atomic import atomic_write
 from .mocap import MocapRig, root_transforms
 
 __all__ = ["BVHError", "read_bvh", "write_bvh"]
@@ -425,7 +425,7 @@ def write_bvh(rig: Rig, path: PathLike, fps: float | None = None) -> None:
     lines += ["MOTION", f"Frames: {len(times)}", f"Frame Time: {_num(dt)}"]
     block = np.concatenate(columns, axis=1)
     body = "\n".join(" ".join(_num(v) for v in row) for row in block)
-    _atomic_write(path, "\n".join(lines) + "\n" + body + "\n")
+    atomic_write(path, "\n".join(lines) + "\n" + body + "\n")
 
 
 def _zyx_angles(R: np.ndarray) -> np.ndarray:

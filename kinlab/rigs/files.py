@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +25,7 @@ from ..animation import Animation
 from ..errors import KinlabError, RigFileError
 from ..rig import Rig
 from ..skeleton import Skeleton
+from ._atomic import atomic_write
 
 __all__ = ["read_dmat", "read_mesh", "read_rig", "write_dmat", "write_mesh", "write_rig"]
 
@@ -79,7 +79,7 @@ def write_dmat(path: PathLike, M: np.ndarray) -> None:
     if M.ndim != 2:
         raise RigFileError(f"{path}: DMAT holds a 2-D matrix, got shape {M.shape}")
     body = "\n".join(repr(float(v)) for v in M.T.ravel())
-    _atomic_write(Path(path), f"{M.shape[1]} {M.shape[0]}\n{body}\n")
+    atomic_write(Path(path), f"{M.shape[1]} {M.shape[0]}\n{body}\n")
 
 
 # --------------------------------------------------------------------------- meshes
@@ -122,11 +122,11 @@ def write_mesh(path: PathLike, V: np.ndarray, F: np.ndarray) -> None:
         )
         faces = np.empty(len(F), dtype=[("n", "u1"), ("v", "<i4", (3,))])
         faces["n"], faces["v"] = 3, F
-        _atomic_write(path, header.encode() + V.astype("<f8").tobytes() + faces.tobytes())
+        atomic_write(path, header.encode() + V.astype("<f8").tobytes() + faces.tobytes())
         return
     import trimesh
 
-    _atomic_write(path, trimesh.Trimesh(V, F, process=False).export(file_type=path.suffix.lstrip(".").lower()))
+    atomic_write(path, trimesh.Trimesh(V, F, process=False).export(file_type=path.suffix.lstrip(".").lower()))
 
 
 def _ply_counts(path: Path) -> dict[str, int]:
@@ -277,7 +277,7 @@ def write_rig(rig: Rig, path: PathLike) -> None:
         }
         for i in range(s.n_bones)
     ]
-    _atomic_write(path, json.dumps(doc, indent=1))
+    atomic_write(path, json.dumps(doc, indent=1))
 
 
 def _json_limits(v: np.ndarray) -> list[float]:
@@ -350,16 +350,3 @@ def _read_text(path: Path) -> str:
         raise RigFileError(f"{path}: no such file") from None
     except UnicodeDecodeError as exc:
         raise RigFileError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-
-
-def _atomic_write(path: Path, data: str | bytes) -> None:
-    """Write via a temporary file and rename, so a crash never leaves half a file."""
-    mode = "wb" if isinstance(data, bytes) else "w"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise

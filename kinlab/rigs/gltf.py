@@ -23,7 +23,7 @@ import scipy.sparse as sp
 from ..errors import KinlabValueError, KinlabWarning
 from ..rig import Rig
 from ..rotations import euler_angles_to_rotation, rotation_to_quaternion
-from .files import _atomic_write
+from ._atomic import atomic_write
 from .mocap import MocapRig, root_transforms
 
 __all__ = ["write_gltf"]
@@ -106,11 +106,11 @@ def write_gltf(
     if path.suffix.lower() == ".glb":
         doc.buffers.append(g.Buffer(byteLength=len(data)))
         doc.set_binary_blob(data)
-        _atomic_write(path, b"".join(doc.save_to_bytes()))
+        atomic_write(path, b"".join(doc.save_to_bytes()))
     else:
         uri = "data:application/octet-stream;base64," + base64.b64encode(data).decode("ascii")
         doc.buffers.append(g.Buffer(byteLength=len(data), uri=uri))
-        _atomic_write(path, doc.gltf_to_json())
+        atomic_write(path, doc.gltf_to_json())
 
 
 class _Blob:
