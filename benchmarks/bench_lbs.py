@@ -41,6 +41,9 @@ def gemm_einsum_lbs(V, S3, W):
     return np.einsum("vck,vc->vk", M[:, :3], V) + M[:, 3]
 
 
+KINLAB = "kinlab SkinBinding.lbs (per frame; bound once)"
+
+
 def run(quick: bool = False) -> Section:
     skel, T, V, W, W4 = setup(20_000 if quick else 100_000)
     S = kl.stack_transforms(skel, T)  # (4 nw, 3), libigl's layout too
@@ -66,9 +69,15 @@ def run(quick: bool = False) -> Section:
     for label, Wx, refx in [("dense W", W, ref), ("4-sparse W (CSR)", W4, ref4)]:
         dense = not sp.issparse(Wx)
         Wd = Wx if dense else Wx.toarray()
+        skin = kl.SkinBinding(V, Wx, skel.weight_index)
         cands = {
-            "kinlab LBS (check=True)": lambda Wx=Wx: kl.linear_blend_skinning(V, skel, T, Wx),
-            "kinlab LBS (check=False)": lambda Wx=Wx: kl.linear_blend_skinning(V, skel, T, Wx, check=False),
+            KINLAB: lambda skin=skin: skin.lbs(T),
+            "kinlab linear_blend_skinning, one call (check=True)": lambda Wx=Wx: kl.linear_blend_skinning(
+                V, skel, T, Wx
+            ),
+            "kinlab linear_blend_skinning, one call (check=False)": lambda Wx=Wx: kl.linear_blend_skinning(
+                V, skel, T, Wx, check=False
+            ),
         }
         if dense:
             cands["numpy einsum one-liner"] = lambda: einsum_lbs(V, S3, W)
@@ -94,8 +103,7 @@ def run(quick: bool = False) -> Section:
         res = compare(cands, repeats=7 if quick else 21)
         copy_bw = 2 * nbytes / res["memcpy of the same bytes"].median  # read + write
         floor = nbytes / copy_bw
-        kl_t = res["kinlab LBS (check=True)"].median
-        kl_nc = res["kinlab LBS (check=False)"].median
+        kl_t = res[KINLAB].median
         rows = [
             [name, fmt_time(t.median), f"{t.median / kl_t:.2f}×"]
             for name, t in res.items()
@@ -109,17 +117,18 @@ def run(quick: bool = False) -> Section:
             ]
         )
         sec.body.append(f"**{label}** ({V.shape[0]:,} vertices, {skel.n_bones} bones)")
-        sec.body.append(table(["method", "median", "time / kinlab (check=True)"], rows))
-        sec.body.append(f"`check=True` costs {100 * (kl_t / kl_nc - 1):.0f}% over `check=False` here.")
+        sec.body.append(table(["method", "median", "time / kinlab binding"], rows))
         if M_igl is not None:
             r = res["libigl lbs_matrix route (M @ T)"].median / kl_t
-            sec.targets.append(Target(f"{label}: libigl route / kinlab", r, "≥ 3", r >= 3))
+            sec.targets.append(Target(f"{label}: libigl route / kinlab binding", r, "≥ 3", r >= 3))
         if dense:
             best = min(res["numpy einsum one-liner"].median, res["numpy W@S + einsum apply"].median)
-            sec.targets.append(
-                Target(f"{label}: best plain-numpy einsum / kinlab", best / kl_t, "≥ 1.5", best / kl_t >= 1.5)
-            )
-        sec.targets.append(Target(f"{label}: kinlab / bandwidth floor", kl_t / floor, "≤ 4", kl_t / floor <= 4))
+            what = "best plain-numpy einsum"
+        else:
+            best = res["scipy W@S + einsum apply"].median
+            what = "scipy CSR W@S + einsum apply"
+        sec.targets.append(Target(f"{label}: {what} / kinlab binding", best / kl_t, "≥ 1.5", best / kl_t >= 1.5))
+        sec.targets.append(Target(f"{label}: kinlab binding / bandwidth floor", kl_t / floor, "≤ 3", kl_t / floor <= 3))
     sec.body.append(
         "**OpenBLAS settings** (dense W; each row is a fresh process, since OpenBLAS reads them when it loads; "
         "wall-clock time, because threads are the question; this machine's shell sets none of them):"
@@ -127,7 +136,9 @@ def run(quick: bool = False) -> Section:
     sec.body.append(openblas_probe(quick))
     sec.body.insert(
         0,
-        igl_note + ". Times are medians of interleaved rounds; every route is checked against the per-bone loop first.",
+        igl_note + ". kinlab's binding is `skin = kl.SkinBinding(V, W, skel.weight_index)` once per mesh, then "
+        "`skin.lbs(T)` per frame; the one-call function builds a binding per call. Times are medians of interleaved "
+        "rounds; every route is checked against the per-bone loop first.",
     )
     return sec
 
@@ -139,7 +150,8 @@ import numpy as np, kinlab as kl, bench_lbs
 from _common import compare
 skel, T, V, W, W4 = bench_lbs.setup({nv})
 S3 = kl.stack_transforms(skel, T).reshape(-1, 4, 3)
-res = compare({{"kinlab": lambda: kl.linear_blend_skinning(V, skel, T, W),
+skin = kl.SkinBinding(V, W, skel.weight_index)
+res = compare({{"kinlab": lambda: skin.lbs(T),
                "einsum": lambda: bench_lbs.gemm_einsum_lbs(V, S3, W)}}, repeats={repeats})
 try:
     from threadpoolctl import threadpool_info
@@ -181,4 +193,4 @@ def openblas_probe(quick: bool = False) -> str:
         rows.append(
             [label, r["arch"], fmt_time(r["kinlab"]), fmt_time(r["einsum"]), f"{r['einsum'] / r['kinlab']:.2f}×"]
         )
-    return table(["OpenBLAS environment", "kernel", "kinlab dense LBS", "numpy W@S + einsum", "ratio"], rows)
+    return table(["OpenBLAS environment", "kernel", "kinlab binding, dense W", "numpy W@S + einsum", "ratio"], rows)

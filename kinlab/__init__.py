@@ -31,9 +31,17 @@ from .ik import (
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .rig import Rig
 from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
-from .rotations import axis_rotation, euler_angles_to_rotation, euler_angles_to_transform
+from .rotations import (
+    axis_rotation,
+    euler_angles_to_rotation,
+    euler_angles_to_transform,
+    quaternion_multiply,
+    quaternion_to_rotation,
+    rotation_to_quaternion,
+)
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
+    SkinBinding,
     check_weights,
     dual_quaternion_skinning,
     lbs_matrix,
@@ -80,11 +88,12 @@ __all__ = [
     "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
     # rotations, skeletons, forward kinematics
     "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
+    "rotation_to_quaternion", "quaternion_to_rotation", "quaternion_multiply",
     "Skeleton", "rest_transform", "copy_skeleton_at",
     "forward_kinematics", "transformed_tips", "tips", "tails",
     # skinning
     "rigid_skinning", "linear_blend_skinning", "dual_quaternion_skinning", "lbs_matrix",
-    "stack_transforms", "check_weights",
+    "stack_transforms", "check_weights", "SkinBinding",
     # keyframes
     "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation",
     "ease_in", "ease_out", "ease_in_out", "smoothstep", "Animation", "INTERPOLATIONS",

@@ -10,12 +10,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array
+from .errors import ShapeError
 
 __all__ = [
     "axis_rotation",
     "euler_angles_to_rotation",
     "euler_angles_to_transform",
     "is_rigid",
+    "quaternion_multiply",
     "quaternion_to_rotation",
     "rigid_inverse",
     "rotation_to_quaternion",
@@ -152,3 +154,23 @@ def quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
     R[..., 2, 1] = 2 * (y * z + w * x)
     R[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return R
+
+
+def quaternion_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Hamilton products ``a ⊗ b`` of quaternions ``(w, x, y, z)``, broadcast over the leading axes.
+
+    a, b     (..., 4) quaternions (unit or not)
+    returns  (..., 4); for unit quaternions ``a ⊗ b`` is the rotation ``b`` followed by ``a``,
+             i.e. ``quaternion_to_rotation(a ⊗ b) = quaternion_to_rotation(a) @ quaternion_to_rotation(b)``
+    """
+    a = as_array(a, "a", ("...", 4))
+    b = as_array(b, "b", ("...", 4))
+    try:
+        np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    except ValueError:
+        raise ShapeError(f"a, b: shapes {a.shape} and {b.shape} do not broadcast; expected (..., 4) each") from None
+    aw, av = a[..., :1], a[..., 1:]
+    bw, bv = b[..., :1], b[..., 1:]
+    w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    v = aw * bv + bw * av + np.cross(av, bv)
+    return np.concatenate([w, v], axis=-1)

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
+from hypothesis import strategies as st
 from reference import lbs_loop
 from strategies import posed_tree
 
@@ -9,6 +10,7 @@ import kinlab as kl
 
 
 def random_weights(rng, nv, nw, k=None):
+    """Rows summing to 1; the ``k`` largest kept per row when ``k`` is given."""
     W = rng.uniform(0, 1, (nv, nw))
     if k is not None:  # keep the k largest per row
         cut = np.sort(W, axis=1)[:, -k][:, None]
@@ -106,13 +108,16 @@ class TestErrors:
         with pytest.raises(kl.WeightsError, match="expected 2 columns"):
             kl.dual_quaternion_skinning(self.V, self.skel, self.T, np.full((4, 3), 1 / 3))
 
-    def test_negative(self):
+    def test_negative_weights_are_used_as_given_with_a_warning(self):
         W = np.full((4, 2), 0.5)
         W[2] = [-0.5, 1.5]
-        with pytest.raises(kl.WeightsError, match=r"W\[2, 0\] = -0.5 is negative"):
-            kl.linear_blend_skinning(self.V, self.skel, self.T, W)
-        with pytest.raises(kl.WeightsError, match=r"W\[2, 0\] = -0.5 is negative"):
-            kl.linear_blend_skinning(self.V, self.skel, self.T, sp.csr_matrix(W))
+        T = kl.forward_kinematics(self.skel, [[0, 0, 0], [0, 40, 0]])
+        V = np.random.default_rng(3).normal(size=(4, 3))
+        for Wx in (W, sp.csr_matrix(W)):
+            with pytest.warns(kl.KinlabWarning, match=r"W\[2, 0\] = -0.5 is the most negative of 1 negative") as rec:
+                got = kl.linear_blend_skinning(V, self.skel, T, Wx)
+            np.testing.assert_allclose(got, lbs_loop(V, self.skel.weight_index, T, W), atol=1e-12)
+            assert {w.filename for w in rec} == {__file__}  # attributed to the caller, not to kinlab
 
     def test_not_normalised_warns(self):
         with pytest.warns(kl.KinlabWarning, match="1 of 4 rows do not sum to 1"):
@@ -162,3 +167,141 @@ def test_lbs_rejects_non_finite_weights_even_unchecked(bad):
     for check in (True, False):
         with pytest.raises(kl.KinlabError, match=r"W: NaN or inf at index \(3, 1\)"):
             kl.linear_blend_skinning(np.zeros((5, 3)), skel, kl.forward_kinematics(skel), W, check=check)
+
+
+# --- SkinBinding: prepared once, then one product per frame ----------------------------------------
+
+
+def dqs_loop(V, weight_index, T, W):
+    """Dual quaternion skinning vertex by vertex, from scipy's rotations (independent of kinlab's)."""
+    from scipy.spatial.transform import Rotation
+
+    def qmul(a, b):
+        w1, x1, y1, z1 = a
+        w2, x2, y2, z2 = b
+        return np.array(
+            [
+                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            ]
+        )
+
+    cols = {int(c): i for i, c in enumerate(weight_index) if c >= 0}
+    out = np.empty_like(V)
+    for j, v in enumerate(V):
+        real, dual = {}, {}
+        for c in range(W.shape[1]):
+            M = T[cols[c]] if c in cols else np.eye(4)
+            x, y, z, w = Rotation.from_matrix(M[:3, :3]).as_quat()
+            real[c] = np.array([w, x, y, z])
+            dual[c] = 0.5 * qmul(np.r_[0.0, M[:3, 3]], real[c])
+        pivot = real[int(np.argmax(W[j]))]
+        b, d = np.zeros(4), np.zeros(4)
+        for c in range(W.shape[1]):
+            sign = -1.0 if real[c] @ pivot < 0 else 1.0
+            b += W[j, c] * sign * real[c]
+            d += W[j, c] * sign * dual[c]
+        n = np.linalg.norm(b)
+        b, d = b / n, d / n
+        t = 2 * qmul(d, b * [1, -1, -1, -1])[1:]
+        out[j] = Rotation.from_quat([*b[1:], b[0]]).apply(v) + t
+    return out
+
+
+@st.composite
+def binding_case(draw):
+    """A posed tree, a random weight column per bone (some bones without one), and weights that
+    carry small negatives (as bounded biharmonic weights do), dense, k-sparse or with empty rows."""
+    skel = draw(posed_tree(max_bones=8))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n = skel.n_bones
+    col = rng.permutation(n + 1)[:n]  # one column per bone, some columns belong to no bone
+    col[rng.random(n) < 0.25] = -1  # some bones have no column
+    if n not in col:
+        col[rng.integers(n)] = n  # nw = n + 1 columns
+    nw = n + 1
+    nv = draw(st.integers(1, 40))
+    W = rng.uniform(0, 1, (nv, nw))
+    small = rng.random((nv, nw)) < 0.2
+    W[small] = -rng.uniform(0, 1e-4, small.sum())
+    k = draw(st.sampled_from([None, 1, 2, 4]))
+    if k is not None and k < nw:
+        cut = np.sort(np.abs(W), axis=1)[:, -k][:, None]
+        W = np.where(np.abs(W) >= cut, W, 0.0)
+    W /= np.where(W.sum(axis=1, keepdims=True) > 0, W.sum(axis=1, keepdims=True), 1.0)
+    V = rng.normal(size=(nv, 3))
+    return skel, col, V, W
+
+
+@settings(max_examples=40, deadline=None)
+@given(binding_case(), st.sampled_from([None, True, False]), st.booleans())
+def test_binding_matches_per_bone_and_per_vertex_loops(case, sparse, copy):
+    skel, col, V, W = case
+    T = kl.forward_kinematics(skel)
+    ref_lbs = lbs_loop(V, col, T, W)
+    ref_dqs = dqs_loop(V, col, T, W)
+    for Wx in (W, sp.csr_matrix(W)):
+        skin = kl.SkinBinding(V, Wx, col, sparse=sparse, check=False, copy=copy)
+        assert skin.sparse == (sp.issparse(Wx) if sparse is None else sparse)
+        np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)
+        np.testing.assert_allclose(skin.dqs(T), ref_dqs, atol=1e-9)
+        np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)  # the lazily built product, again
+
+
+def test_binding_reused_across_poses_and_independent_of_later_edits():
+    rig = kl.demo_rig("character")
+    skel = rig.skeleton
+    W = rig.weights.copy()
+    skin = kl.SkinBinding(rig.vertices, W, skel.weight_index)
+    W[:] = 0.0  # the binding copied what it needs
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        T = kl.forward_kinematics(skel, rng.uniform(-40, 40, (skel.n_bones, 3)))
+        np.testing.assert_allclose(skin.lbs(T), lbs_loop(rig.vertices, skel.weight_index, T, rig.weights), atol=1e-12)
+        np.testing.assert_allclose(
+            skin.dqs(T), kl.dual_quaternion_skinning(rig.vertices, skel, T, rig.weights), atol=1e-12
+        )
+    assert repr(skin) == f"SkinBinding({len(rig.vertices)} vertices, 15 bones, {skel.n_weights} weight columns, dense)"
+    assert kl.SkinBinding(rig.vertices, sp.csr_matrix(rig.weights), skel.weight_index).sparse
+
+
+def test_binding_validates_once_and_names_what_is_wrong():
+    V = np.zeros((3, 3))
+    W = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    with pytest.raises(kl.WeightsError, match=r"weight_index: expected columns in \[-1, 2\)"):
+        kl.SkinBinding(V, W, [0, 2])
+    with pytest.raises(kl.WeightsError, match=r"bones \[0, 1\] share weights column 1"):
+        kl.SkinBinding(V, W, [1, 1, 0])
+    with pytest.raises(kl.WeightsError, match=r"W: expected 3 rows"):
+        kl.SkinBinding(V, W[:2])
+    W_nan = W.copy()
+    W_nan[1, 1] = np.inf
+    for Wx in (W_nan, sp.csr_matrix(W_nan)):
+        with pytest.raises(kl.KinlabError, match=r"W: NaN or inf at index \(1, 1\)"):
+            kl.SkinBinding(V, Wx, check=False)
+    skin = kl.SkinBinding(V, W, [1, -1, 0])
+    with pytest.raises(kl.ShapeError, match=r"T: expected shape \(3, 4, 4\)"):
+        skin.lbs(np.eye(4)[None].repeat(2, axis=0))
+    T = np.eye(4)[None].repeat(3, axis=0)
+    T[0, :3, 3] = [1, 0, 0]  # bone 0 drives column 1
+    np.testing.assert_allclose(skin.lbs(T), [[0, 0, 0], [0.5, 0, 0], [1, 0, 0]], atol=1e-15)
+
+
+def test_quaternion_multiply_composes_rotations():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(6)
+    a, b = rng.normal(size=(5, 4)), rng.normal(size=(5, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    ab = kl.quaternion_multiply(a, b)
+    wxyz = lambda q: Rotation.from_quat(np.roll(q, -1, axis=-1))  # scipy stores (x, y, z, w)
+    np.testing.assert_allclose(wxyz(ab).as_matrix(), (wxyz(a) * wxyz(b)).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(kl.quaternion_multiply(a[0], b), kl.quaternion_multiply(a[:1].repeat(5, 0), b))
+    np.testing.assert_allclose(kl.quaternion_multiply([1, 0, 0, 0], b), b)  # the identity
+    with pytest.raises(kl.ShapeError, match=r"b: expected shape \(\.\.\., 4\), got \(3,\)"):
+        kl.quaternion_multiply(a, [1, 0, 0])
+    with pytest.raises(kl.ShapeError, match="do not broadcast"):
+        kl.quaternion_multiply(a, b[:2])
