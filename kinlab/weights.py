@@ -28,6 +28,10 @@ unlocked entries of a row are rescaled, by the one factor that makes the row sum
 unlocked entries become 0 (the row keeps its locked sum).  A row whose unlocked entries are all
 zero while its locked ones sum to less than 1 cannot be normalised: it is left as it is and a
 :class:`KinlabWarning` counts such rows.  Dense input gives dense output, scipy sparse gives CSR.
+
+Negative weights (bounded biharmonic weights carry tiny ones) are used as given by every
+operation, never clipped; a :class:`KinlabWarning` names the most negative entry.  NaN and inf
+are errors.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from ._validate import as_array, as_index_array
 from .errors import KinlabTypeError, KinlabValueError, KinlabWarning, ShapeError, WeightsError
 from .kinematics import tails, tips
 from .skeleton import Skeleton
+from .skinning import check_weights
 from .splines import smoothstep
 
 __all__ = [
@@ -59,7 +64,7 @@ __all__ = [
     "smooth",
 ]
 
-METHODS = ("heat", "envelope")
+WEIGHT_METHODS = ("heat", "envelope")  # the methods of automatic_weights
 FALLOFFS = ("smooth", "linear", "constant")
 
 # A triangle is degenerate when |e1 x e2| <= _FLAT · (longest edge)²: its angles are then too close
@@ -100,8 +105,8 @@ def automatic_weights(
     vertices in no (non-degenerate) triangle get envelope weights silently.
     """
     V, F = _check_mesh(V, F)
-    if method not in METHODS:
-        raise KinlabValueError(f"method: expected one of {list(METHODS)}, got {method!r}")
+    if method not in WEIGHT_METHODS:
+        raise KinlabValueError(f"method: expected one of {list(WEIGHT_METHODS)}, got {method!r}")
     if not isinstance(skeleton, Skeleton):
         raise KinlabTypeError(f"skeleton: expected a kinlab Skeleton, got {type(skeleton).__name__}")
     if len(V) == 0:
@@ -167,7 +172,7 @@ def cotangent_laplacian(V: ArrayLike, F: ArrayLike) -> sp.csr_matrix:
 def normalize(W: ArrayLike | sp.spmatrix, locked: ArrayLike | None = None) -> np.ndarray | sp.csr_matrix:
     """Rows scaled to sum to 1; locked columns unchanged (see the module docstring).
 
-    W        (nv, nw) non-negative weights, dense or sparse
+    W        (nv, nw) weights, dense or sparse (negative entries used as given)
     locked   (k,) columns never changed
     returns  like W
     """
@@ -179,11 +184,11 @@ def normalize(W: ArrayLike | sp.spmatrix, locked: ArrayLike | None = None) -> np
 def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = None) -> np.ndarray | sp.csr_matrix:
     """At most ``k`` influences per vertex (k = 4 for game engines and glTF), renormalised.
 
-    Each row keeps its non-zero locked weights and then its largest unlocked ones up to ``k``
-    in all; the unlocked survivors are renormalised (see the module docstring).  A row with more
-    than ``k`` non-zero locked weights keeps them all (a KinlabWarning says how many such rows).
+    Each row keeps its non-zero locked weights and then its unlocked ones largest in magnitude,
+    up to ``k`` in all; the unlocked survivors are renormalised (see the module docstring).  A row
+    with more than ``k`` non-zero locked weights keeps them all (a KinlabWarning says how many).
 
-    W        (nv, nw) non-negative weights, dense or sparse
+    W        (nv, nw) weights, dense or sparse (negative entries used as given)
     returns  like W; sparse output has at most k stored entries per row
     """
     W, was_sparse = _dense_weights(W)
@@ -191,7 +196,7 @@ def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = Non
     if k < 1:
         raise KinlabValueError(f"k: expected at least 1 influence per vertex, got {k}")
     lock = _lock_mask(locked, W.shape[1])
-    held = (W > 0) & lock
+    held = (W != 0) & lock
     over = held.sum(axis=1) > k
     if over.any():
         warnings.warn(
@@ -201,7 +206,7 @@ def prune(W: ArrayLike | sp.spmatrix, k: int = 4, locked: ArrayLike | None = Non
             stacklevel=2,
         )
     if k < W.shape[1]:
-        score = np.where(held, np.inf, W)  # locked non-zero entries first, then by weight
+        score = np.where(held, np.inf, np.abs(W))  # locked non-zero entries first, then by magnitude
         top = np.argpartition(-score, k - 1, axis=1)[:, :k]
         keep = np.zeros(W.shape, bool)
         np.put_along_axis(keep, top, True, axis=1)
@@ -219,10 +224,10 @@ def smooth(
     """A few explicit Laplacian steps ``W ← (1 - step)·W + step·(mean of the neighbours' W)``.
 
     The uniform (graph) Laplacian of the mesh edges: each step is a convex combination, so
-    weights stay non-negative and rows that summed to 1 still do.  Locked columns are restored
+    non-negative weights stay non-negative and rows that summed to 1 still do.  Locked columns are restored
     after each step and the unlocked ones renormalised (see the module docstring).
 
-    W           (nv, nw) weights, dense or sparse
+    W           (nv, nw) weights, dense or sparse (negative entries used as given)
     F           (nf, 3) triangles over the same nv vertices
     iterations  number of steps (>= 0)
     step        in (0, 1]
@@ -274,7 +279,8 @@ def paint(
     capped at ``1 - (locked sum)``, and raised to it where no other unlocked weight can take the
     rest (a vertex only ``column`` influences stays fully on it).  Locked columns never change.
 
-    W         (nv, nw) weights; V (nv, 3) rest positions; vertices (m,) indices of the brush set
+    W         (nv, nw) weights (negative entries used as given); V (nv, 3) rest positions
+    vertices  (m,) indices of the brush set
     column    the weights column to paint (see :func:`bone_columns`); it must not be locked
     value     target weight in [0, 1]
     radius    brush radius in the units of V (>= 0)
@@ -579,16 +585,11 @@ def _crosses(P: np.ndarray, d: np.ndarray, o: np.ndarray, e1: np.ndarray, e2: np
 
 
 def _dense_weights(W: object) -> tuple[np.ndarray, bool]:
-    if sp.issparse(W):
-        W, was_sparse = W.toarray().astype(np.float64), True
-        if not np.all(np.isfinite(W)):
-            raise WeightsError("W: NaN or inf among the weights; expected finite numbers")
-    else:
-        W, was_sparse = as_array(W, "W", (None, None)).copy(), False
-    if W.size and W.min() < -1e-9:
-        j, c = (int(i) for i in np.unravel_index(np.argmin(W), W.shape))
-        raise WeightsError(f"W[{j}, {c}] = {W[j, c]:g} is negative; expected weights >= 0")
-    return np.maximum(W, 0.0), was_sparse  # (round-off-sized negatives become 0)
+    """A dense float copy of W and whether W was sparse; NaN/inf raise, negatives warn."""
+    was_sparse = sp.issparse(W)
+    W = as_array(W.toarray() if was_sparse else W, "W", (None, None)).copy()
+    check_weights(W, sums=False)
+    return W, was_sparse
 
 
 def _like(W: np.ndarray, sparse: bool) -> np.ndarray | sp.csr_matrix:

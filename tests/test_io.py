@@ -126,3 +126,54 @@ def test_truncated_ply(tmp_path):
 def test_missing_file():
     with pytest.raises(kl.RigFileError, match="no such file"):
         kl.read_rig("/nonexistent/rig.json")
+
+
+def test_rig_with_slightly_negative_weights_reads_and_skins_as_given(tmp_path):
+    """Weights as libigl's bounded biharmonic weights make them: tiny negatives, here down to -1e-4.
+    The files are written by hand (not by write_rig), read back, skinned and post-processed."""
+    from reference import dqs_loop, lbs_loop
+
+    rng = np.random.default_rng(11)
+    joints = [[0, 0, 0], [1, 0, 0], [2, 0.2, 0], [3, 0, 0]]
+    skel = kl.Skeleton.from_joints(joints)
+    V, F = kl.tube_mesh([0, 0, 0], [3, 0, 0], 0.3, n_around=8, n_along=12)
+    W = kl.automatic_weights(V, F, skel, "envelope")
+    small = (W < 0.05) & (rng.uniform(size=W.shape) < 0.5)
+    W[small] = -rng.uniform(0, 5e-5, small.sum())
+    W[17, 2] = -1e-4
+    W[np.arange(len(W)), W.argmax(axis=1)] += 1 - W.sum(axis=1)  # rows sum to one, as bbw's do
+    kl.write_mesh(tmp_path / "lamp.ply", V, F)
+    kl.write_dmat(tmp_path / "lamp.dmat", W)
+    bones = [
+        {"parent_id": int(p), "weight_id": i, "length": float(skel.length[i]), "rest_T": skel.rest_T[i][:3].tolist()}
+        for i, p in enumerate(skel.parent)
+    ]
+    doc = {"model": {"file": "lamp.ply"}, "weights": {"file": "lamp.dmat"}, "bones": bones}
+    (tmp_path / "lamp.json").write_text(json.dumps(doc))
+
+    np.testing.assert_array_equal(kl.read_dmat(tmp_path / "lamp.dmat"), W)  # no warning, no change
+    most = rf"W\[17, 2\] = -0.0001 is the most negative of {int((W < 0).sum())} negative weights"
+    with pytest.warns(kl.KinlabWarning, match=most):
+        rig = kl.read_rig(tmp_path / "lamp.json")
+    np.testing.assert_array_equal(rig.weights, W)
+
+    pose = rng.uniform(-60, 60, (skel.n_bones, 3))
+    T = kl.forward_kinematics(rig.skeleton, pose)
+    np.testing.assert_allclose(rig.deform(pose), lbs_loop(V, skel.weight_index, T, W), atol=1e-12)
+    np.testing.assert_allclose(rig.deform(pose, "dqs"), dqs_loop(V, skel.weight_index, T, W), atol=1e-9)
+    for skin in (kl.SkinBinding(V, W, check=False), kl.SkinBinding(V, W, sparse=True, check=False)):
+        np.testing.assert_allclose(skin.lbs(T), lbs_loop(V, skel.weight_index, T, W), atol=1e-12)
+    with pytest.warns(kl.KinlabWarning, match=most):
+        kl.linear_blend_skinning(V, rig.skeleton, T, W)
+    with pytest.warns(kl.KinlabWarning, match=most):
+        kl.dual_quaternion_skinning(V, rig.skeleton, T, W)
+
+    for operation in (
+        lambda: kl.normalize(W),
+        lambda: kl.prune(W, 3),
+        lambda: kl.smooth(W, F, iterations=1),
+        lambda: kl.paint(W, V, [0], 1, 0.5),
+    ):
+        with pytest.warns(kl.KinlabWarning, match=most):
+            out = operation()
+        assert out.shape == W.shape and out.min() < 0  # the negatives are kept, not clipped

@@ -3,7 +3,7 @@ import pytest
 import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from reference import lbs_loop
+from reference import dqs_loop, lbs_loop
 from strategies import posed_tree
 
 import kinlab as kl
@@ -170,44 +170,6 @@ def test_lbs_rejects_non_finite_weights_even_unchecked(bad):
 
 
 # --- SkinBinding: prepared once, then one product per frame ----------------------------------------
-
-
-def dqs_loop(V, weight_index, T, W):
-    """Dual quaternion skinning vertex by vertex, from scipy's rotations (independent of kinlab's)."""
-    from scipy.spatial.transform import Rotation
-
-    def qmul(a, b):
-        w1, x1, y1, z1 = a
-        w2, x2, y2, z2 = b
-        return np.array(
-            [
-                w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-            ]
-        )
-
-    cols = {int(c): i for i, c in enumerate(weight_index) if c >= 0}
-    out = np.empty_like(V)
-    for j, v in enumerate(V):
-        real, dual = {}, {}
-        for c in range(W.shape[1]):
-            M = T[cols[c]] if c in cols else np.eye(4)
-            x, y, z, w = Rotation.from_matrix(M[:3, :3]).as_quat()
-            real[c] = np.array([w, x, y, z])
-            dual[c] = 0.5 * qmul(np.r_[0.0, M[:3, 3]], real[c])
-        pivot = real[int(np.argmax(W[j]))]
-        b, d = np.zeros(4), np.zeros(4)
-        for c in range(W.shape[1]):
-            sign = -1.0 if real[c] @ pivot < 0 else 1.0
-            b += W[j, c] * sign * real[c]
-            d += W[j, c] * sign * dual[c]
-        n = np.linalg.norm(b)
-        b, d = b / n, d / n
-        t = 2 * qmul(d, b * [1, -1, -1, -1])[1:]
-        out[j] = Rotation.from_quat([*b[1:], b[0]]).apply(v) + t
-    return out
 
 
 @st.composite

@@ -11,7 +11,7 @@ from strategies import random_rotation
 import kinlab as kl
 from kinlab import weights as kw
 
-METHODS = ["heat", "envelope"]
+METHODS = list(kw.WEIGHT_METHODS)
 N_AROUND = 12
 
 
@@ -493,8 +493,6 @@ def test_paint_strength_falls_with_distance():
 def test_post_processing_bad_input():
     W = np.tile([0.5, 0.5], (3, 1))
     V = np.zeros((3, 3))
-    with pytest.raises(kl.WeightsError, match=r"W\[0, 1\] = -0.5 is negative"):
-        kl.normalize(np.array([[1.0, -0.5]]))
     with pytest.raises(kl.WeightsError, match="column 1 is locked; unlock it to paint it"):
         kl.paint(W, V, [0], 1, 1.0, locked=[1])
     with pytest.raises(kl.KinlabValueError, match=r"value: expected a weight in \[0, 1\], got 1.5"):
@@ -540,3 +538,48 @@ def test_heat_weights_on_the_course_rigs(course_rig_path):
     assert np.mean(D.argmax(axis=1) == rig.weights.argmax(axis=1)) > 0.7  # the course's rigid weights
     T = kl.forward_kinematics(rig.skeleton)
     np.testing.assert_allclose(kl.linear_blend_skinning(rig.vertices, rig.skeleton, T, W), rig.vertices, atol=1e-12)
+
+
+def test_weight_operations_use_negative_weights_as_given():
+    """Bounded biharmonic weights carry tiny negatives: each operation keeps them, and says so."""
+    rng = np.random.default_rng(8)
+    V, F = kl.tube_mesh([0, 0, 0], [1, 0, 0], 0.2, n_around=6, n_along=4)
+    nv = len(V)
+    W = rng.uniform(0, 1, (nv, 5))
+    W /= W.sum(axis=1, keepdims=True)
+    small = rng.uniform(size=W.shape) < 0.3
+    W[small] = -rng.uniform(0, 1e-4, small.sum())
+    W[3, 2] = -1e-4  # the most negative
+    j, c = np.unravel_index(np.argmin(W), W.shape)
+    most = rf"W\[{j}, {c}\] = {W[j, c]:.3g} is the most negative of {int((W < 0).sum())} negative weights"
+
+    def warns():
+        return pytest.warns(kl.KinlabWarning, match=most)
+
+    with warns():
+        N = kl.normalize(W)
+    np.testing.assert_allclose(N, W / W.sum(axis=1, keepdims=True), atol=1e-15)  # negatives scaled too
+    with warns():
+        P = kl.prune(sp.csr_matrix(W), 3)
+    for row, p in zip(W, P.toarray(), strict=True):  # brute force: the 3 largest in magnitude
+        keep = sorted(range(5), key=lambda i: -abs(row[i]))[:3]
+        expect = np.zeros(5)
+        expect[keep] = row[keep] / row[keep].sum()
+        np.testing.assert_allclose(p, expect, atol=1e-12)
+    with warns():
+        S = kl.smooth(W, F, iterations=1, step=0.5)
+    neighbours = [set() for _ in range(nv)]
+    for f in F:
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            neighbours[f[a]].add(f[b])
+            neighbours[f[b]].add(f[a])
+    expect = np.array([0.5 * W[i] + 0.5 * W[sorted(neighbours[i])].mean(axis=0) for i in range(nv)])
+    np.testing.assert_allclose(S, expect, atol=1e-12)
+    with warns():
+        Q = kl.paint(W, V, [3], 0, 0.6)
+    expect = W.copy()
+    others = [1, 2, 3, 4]
+    expect[3, others] *= (1 - 0.6) / W[3, others].sum()
+    expect[3, 0] = 0.6
+    np.testing.assert_allclose(Q, expect, atol=1e-12)
+    assert Q[3, 2] < 0  # scaled, not clipped
