@@ -95,6 +95,10 @@ BONE = {"parent_id": -1, "weight_id": 0, "length": 1.0, "rest_T": np.eye(4).toli
         ({"bones": [BONE], "ik_constraints": "tip"}, "ik_constraints: expected a bone index"),
         ({"bones": [BONE], "model": {"file": "missing.ply"}}, "missing.ply: no such mesh file"),
         ({"bones": [BONE], "model": {}}, "model.file: missing"),
+        ({"bones": [BONE], "weights": {"file": "w.dmat"}}, "weights: a weights file needs a model"),
+        ({"bones": [BONE], "model": {"file": 3}}, "model.file: expected a str, got int 3"),
+        ({"bones": [BONE], "ik_constraints": [0, True]}, "ik_constraints: expected a bone index or a list"),
+        ({"bones": [BONE], "fk_animation": [{"bone_id": 0, "keys": [{"t": 0, "xzx": [0, 0, 0]}]}] * 2}, "second track"),
     ],
 )
 def test_bad_rig_json(tmp_path, doc, match):
@@ -107,7 +111,12 @@ def test_weights_that_do_not_fit_the_mesh(tmp_path):
     rig = kl.demo_rig("finger")
     kl.write_rig(rig, tmp_path / "f.json")
     kl.write_dmat(tmp_path / "f.dmat", rig.weights[:-5])
-    with pytest.raises(kl.RigFileError, match=r"f.dmat: weights are 1461 x 4; expected 1466 rows"):
+    with pytest.raises(
+        kl.RigFileError, match=r"f.json: weights.file: .*f.dmat: weights are 1461 x 4; expected 1466 rows"
+    ):
+        kl.read_rig(tmp_path / "f.json")
+    (tmp_path / "f.dmat").write_text("4 2\n1\n")
+    with pytest.raises(kl.RigFileError, match=r"f.json: weights.file: .*f.dmat: the header says 4 columns x 2 rows"):
         kl.read_rig(tmp_path / "f.json")
 
 
@@ -116,7 +125,7 @@ def test_truncated_ply(tmp_path):
     kl.write_rig(rig, tmp_path / "f.json")
     data = (tmp_path / "f.ply").read_bytes()
     (tmp_path / "f.ply").write_bytes(data[: len(data) // 2])
-    with pytest.raises(kl.RigFileError, match=r"f\.ply"):
+    with pytest.raises(kl.RigFileError, match=r"f\.json: model\.file: .*f\.ply"):
         kl.read_rig(tmp_path / "f.json")
     (tmp_path / "f.ply").write_bytes(b"hello")
     with pytest.raises(kl.RigFileError, match="not a PLY file"):

@@ -156,25 +156,41 @@ def read_rig(path: PathLike) -> Rig:
              from ``fk_animation``) and ``.ik_bones`` (from ``ik_constraints``)
     """
     path = Path(path)
-    text = _read_text(path)
+    where = _Where(path)
+    doc = _read_json(path)
+    skeleton = _read_skeleton(where, doc)
+    animation = _read_animation(where, doc, skeleton.n_bones)
+    ik_bones = _read_ik_bones(where, doc, skeleton.n_bones)
+    V, F = _read_model(where, doc)
+    W = _read_weights(where, doc, V, skeleton)
     try:
-        doc = json.loads(text)
+        return Rig(skeleton, V, F, W, animation, ik_bones, name=path.stem)
+    except KinlabError as exc:
+        raise RigFileError(f"{path}: {exc}") from None
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        doc = json.loads(_read_text(path))
     except json.JSONDecodeError as exc:
         raise RigFileError(f"{path}: line {exc.lineno} column {exc.colno}: invalid JSON: {exc.msg}") from None
     if not isinstance(doc, dict):
         raise RigFileError(f"{path}: expected a JSON object at the top, got {type(doc).__name__}")
-    where = _Where(path)
+    return doc
+
+
+def _read_skeleton(where: _Where, doc: dict) -> Skeleton:
+    """The ``bones`` list: one object per bone (parent_id, weight_id, length, rest_T, limits, pose)."""
     bones = where.get(doc, "bones", list)
     if not bones:
-        raise RigFileError(f"{path}: bones: expected a non-empty list of bones")
-    n = len(bones)
+        raise where.fail("bones", "expected a non-empty list of bones")
     fields: dict[str, list[Any]] = {
         k: [] for k in ("parent", "weight_index", "length", "rest_T", "xzx_min", "xzx_max", "xzx", "names")
     }
     for i, bone in enumerate(bones):
         w = f"bones[{i}]"
         if not isinstance(bone, dict):
-            raise RigFileError(f"{path}: {w}: expected an object, got {type(bone).__name__}")
+            raise where.fail(w, f"expected an object, got {type(bone).__name__}")
         fields["parent"].append(where.number(bone, "parent_id", w, integer=True))
         fields["weight_index"].append(where.number(bone, "weight_id", w, integer=True, default=-1))
         fields["length"].append(where.number(bone, "length", w))
@@ -184,7 +200,7 @@ def read_rig(path: PathLike) -> Rig:
         fields["xzx"].append(where.vector(bone, "xzx", w, default=[0.0] * 3))
         fields["names"].append(str(bone.get("name", f"bone{i}")))
     try:
-        skeleton = Skeleton(
+        return Skeleton(
             fields["parent"],
             np.array(fields["rest_T"]),
             fields["length"],
@@ -195,55 +211,74 @@ def read_rig(path: PathLike) -> Rig:
             fields["names"],
         )
     except KinlabError as exc:
-        raise RigFileError(f"{path}: bones: {exc}") from None
+        raise where.fail("bones", str(exc)) from None
 
+
+def _read_animation(where: _Where, doc: dict, n: int) -> Animation:
+    """``fk_animation``: one key track per bone, ``{"bone_id": b, "keys": [{"t": t, "xzx": [..3]}, ...]}``."""
     tracks = {}
     for k, track in enumerate(where.get(doc, "fk_animation", list, default=[])):
         w = f"fk_animation[{k}]"
         if not isinstance(track, dict):
-            raise RigFileError(f"{path}: {w}: expected an object with bone_id and keys")
+            raise where.fail(w, "expected an object with bone_id and keys")
         bone = where.number(track, "bone_id", w, integer=True)
         if not 0 <= bone < n:
-            raise RigFileError(f"{path}: {w}.bone_id = {bone}; expected a bone index in [0, {n})")
+            raise RigFileError(f"{where.path}: {w}.bone_id = {bone}; expected a bone index in [0, {n})")
         if bone in tracks:
-            raise RigFileError(f"{path}: {w}.bone_id = {bone}: a second track for the same bone")
+            raise RigFileError(f"{where.path}: {w}.bone_id = {bone}: a second track for the same bone")
         keys = where.get(track, "keys", list, w)
         if not keys:
-            raise RigFileError(f"{path}: {w}.keys: the track is empty; expected at least one key")
+            raise where.fail(f"{w}.keys", "the track is empty; expected at least one key")
         tracks[bone] = [
             (where.number(key, "t", f"{w}.keys[{j}]"), where.vector(key, "xzx", f"{w}.keys[{j}]"))
             for j, key in enumerate(keys)
         ]
     try:
-        animation = Animation(n, tracks)
+        return Animation(n, tracks)
     except KinlabError as exc:
-        raise RigFileError(f"{path}: fk_animation: {exc}") from None
+        raise where.fail("fk_animation", str(exc)) from None
 
+
+def _read_ik_bones(where: _Where, doc: dict, n: int) -> list[int]:
+    """``ik_constraints``: a bone index or a list of them (the IK end effectors)."""
     ik = doc.get("ik_constraints", [])
     ik_bones = [ik] if isinstance(ik, int) and not isinstance(ik, bool) else ik
     if not isinstance(ik_bones, list) or not all(isinstance(b, int) and not isinstance(b, bool) for b in ik_bones):
-        raise RigFileError(f"{path}: ik_constraints: expected a bone index or a list of them, got {ik!r}")
+        raise where.fail("ik_constraints", f"expected a bone index or a list of them, got {ik!r}")
     for b in ik_bones:
         if not 0 <= b < n:
-            raise RigFileError(f"{path}: ik_constraints: bone {b} is out of range; expected an index in [0, {n})")
+            raise where.fail("ik_constraints", f"bone {b} is out of range; expected an index in [0, {n})")
+    return ik_bones
 
-    V = F = W = None
-    if "model" in doc:
-        V, F = read_mesh(path.parent / where.file(doc, "model"))
-    if "weights" in doc:
-        if V is None:
-            raise RigFileError(f"{path}: weights: a weights file needs a model (mesh) file too")
-        wpath = path.parent / where.file(doc, "weights")
-        W = read_dmat(wpath)
-        if W.shape != (len(V), skeleton.n_weights):
-            raise RigFileError(
-                f"{wpath}: weights are {W.shape[0]} x {W.shape[1]}; expected {len(V)} rows (mesh vertices) x "
-                f"{skeleton.n_weights} columns (max weight_id + 1)"
-            )
+
+def _read_model(where: _Where, doc: dict) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``model.file``: the mesh, relative to the JSON file; (None, None) when the rig has none."""
+    if "model" not in doc:
+        return None, None
     try:
-        return Rig(skeleton, V, F, W, animation, ik_bones, name=path.stem)
-    except KinlabError as exc:
-        raise RigFileError(f"{path}: {exc}") from None
+        return read_mesh(where.path.parent / where.file(doc, "model"))
+    except RigFileError as exc:
+        raise where.fail("model.file", str(exc)) from None
+
+
+def _read_weights(where: _Where, doc: dict, V: np.ndarray | None, skeleton: Skeleton) -> np.ndarray | None:
+    """``weights.file``: a DMAT of (mesh vertices x skeleton.n_weights), relative to the JSON file."""
+    if "weights" not in doc:
+        return None
+    if V is None:
+        raise where.fail("weights", "a weights file needs a model (mesh) file too")
+    wpath = where.path.parent / where.file(doc, "weights")
+    try:
+        W = read_dmat(wpath)
+    except RigFileError as exc:
+        raise where.fail("weights.file", str(exc)) from None
+    if W.shape != (len(V), skeleton.n_weights):
+        raise where.fail(
+            "weights.file",
+            f"{wpath}: weights are {W.shape[0]} x {W.shape[1]}; expected {len(V)} rows (mesh vertices) x "
+            f"{skeleton.n_weights} columns (max weight_id + 1)",
+        )
+    return W
 
 
 def write_rig(rig: Rig, path: PathLike) -> None:
