@@ -105,7 +105,10 @@ class SkinBinding:
     copy          copy the inputs into the layout of the fastest product (default).  False keeps
                   views of them: nothing copied or precomputed, so the binding is cheaper to make
                   and its products slower (what the one-call functions use); do not change the
-                  inputs while it is in use
+                  inputs while it is in use, and expect its warnings from the first product
+
+    Attributes: ``vertices`` (nv, 3), ``weights`` (nv, nw), ``weight_index`` (n,), ``sparse``,
+    ``n_vertices``, ``n_bones``, ``n_weights``.
     """
 
     def __init__(
@@ -130,6 +133,7 @@ class SkinBinding:
             _report_weights(W, check)
         self.vertices = V.copy() if copy else V
         self.n_weights = W.shape[1]
+        self.sparse = sp.issparse(W)
         self._pivot = self._row = None  # DQS sign alignment, built on its first use
         if sp.issparse(W):
             if copy and not converted:
@@ -144,11 +148,6 @@ class SkinBinding:
             self._M = None
             self._Wt = np.array(W.T, order="C") if copy else W.T
             self._Vt = np.ascontiguousarray(V.T)
-
-    @property
-    def sparse(self) -> bool:
-        """Whether the weights are stored sparse."""
-        return not hasattr(self, "_Wt")
 
     @property
     def n_vertices(self) -> int:
