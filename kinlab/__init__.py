@@ -44,6 +44,7 @@ from .rotations import (
     euler_angles_to_rotation,
     euler_angles_to_transform,
     is_rigid,
+    quaternion_multiply,
     quaternion_to_rotation,
     rigid_inverse,
     rotation_to_euler_angles,
@@ -51,6 +52,7 @@ from .rotations import (
 )
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
+    SkinBinding,
     check_weights,
     dual_quaternion_skinning,
     lbs_matrix,
@@ -111,11 +113,12 @@ __all__ = [
     "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
     # rotations, skeletons, forward kinematics
     "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
-    "is_rigid", "rigid_inverse", "rotation_to_quaternion", "quaternion_to_rotation", "rotation_to_euler_angles",
+    "is_rigid", "rigid_inverse", "rotation_to_quaternion", "quaternion_to_rotation", "quaternion_multiply",
+    "rotation_to_euler_angles",
     "Skeleton", "rest_transform", "forward_kinematics", "tips", "tails",
     # skinning
     "rigid_skinning", "linear_blend_skinning", "dual_quaternion_skinning", "lbs_matrix",
-    "stack_transforms", "check_weights",
+    "stack_transforms", "check_weights", "SkinBinding",
     # keyframes
     "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation", "hermite_interpolation",
     "catmull_rom_tangents", "tcb_tangents", "as_keyframes", "Keyframes",

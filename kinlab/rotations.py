@@ -10,13 +10,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._validate import as_array
-from .errors import KinlabTypeError, KinlabValueError
+from .errors import KinlabTypeError, KinlabValueError, ShapeError
 
 __all__ = [
     "axis_rotation",
     "euler_angles_to_rotation",
     "euler_angles_to_transform",
     "is_rigid",
+    "quaternion_multiply",
     "quaternion_to_rotation",
     "rigid_inverse",
     "rotation_to_euler_angles",
@@ -261,3 +262,23 @@ def _continuous_track(a: np.ndarray, R: np.ndarray, singular: np.ndarray) -> np.
         out[idx, 1] = a[idx, 1]
         out[idx, 0] = _first_twist(R[idx], out[idx, 1], out[idx, 2])
     return out
+
+
+def quaternion_multiply(a: ArrayLike, b: ArrayLike) -> np.ndarray:
+    """Hamilton products ``a ⊗ b`` of quaternions ``(w, x, y, z)``, broadcast over the leading axes.
+
+    a, b     (..., 4) quaternions (unit or not)
+    returns  (..., 4); for unit quaternions ``a ⊗ b`` is the rotation ``b`` followed by ``a``,
+             i.e. ``quaternion_to_rotation(a ⊗ b) = quaternion_to_rotation(a) @ quaternion_to_rotation(b)``
+    """
+    a = as_array(a, "a", ("...", 4))
+    b = as_array(b, "b", ("...", 4))
+    try:
+        np.broadcast_shapes(a.shape[:-1], b.shape[:-1])
+    except ValueError:
+        raise ShapeError(f"a, b: shapes {a.shape} and {b.shape} do not broadcast; expected (..., 4) each") from None
+    aw, av = a[..., :1], a[..., 1:]
+    bw, bv = b[..., :1], b[..., 1:]
+    w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    v = aw * bv + bw * av + np.cross(av, bv)
+    return np.concatenate([w, v], axis=-1)
