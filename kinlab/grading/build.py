@@ -8,18 +8,21 @@ compare against fixed data: a later change in kinlab cannot silently change grad
 from __future__ import annotations
 
 import io
+import json
+import runpy
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from .cases import build_inputs
-from .grader import _job, _reference
-from .runner import call_case
-from .spec import Assignment, SpecError
+from .grader import META, _job, _reference, stale_cases
+from .runner import call_case, resolve
+from .spec import SOLUTION_REFERENCE, Assignment, FunctionSpec, SpecError
 from .template import make_notebook, make_template
 
-__all__ = ["build_assignment", "built_files", "stale_files", "stored_case_keys"]
+__all__ = ["build_assignment", "built_files", "reference_function", "stale_files"]
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -40,47 +43,66 @@ def _templates(assignment: Assignment) -> dict[Path, bytes]:
     return {assignment.template: template.encode(), assignment.notebook: make_notebook(template).encode()}
 
 
+def reference_function(assignment: Assignment, spec: FunctionSpec, solution: dict | None = None) -> Callable:
+    """The function whose outputs are the expected ones: a dotted name, or the solution file's own."""
+    if spec.reference != SOLUTION_REFERENCE:
+        try:
+            return resolve(spec.reference)[2]
+        except (ImportError, AttributeError):
+            raise SpecError(
+                f"[functions.{spec.name}].reference = {spec.reference!r} cannot be imported; give a dotted "
+                f'name (module.function) or reference = "{SOLUTION_REFERENCE}" for the solution\'s own {spec.name}'
+            ) from None
+    namespace = solution if solution is not None else runpy.run_path(str(assignment.solution), run_name="solution")
+    if not callable(namespace.get(spec.name)):
+        raise SpecError(f"[functions.{spec.name}].reference = 'solution', but {assignment.solution} defines no {spec.name}")
+    return namespace[spec.name]
+
+
 def built_files(assignment: Assignment) -> dict[Path, bytes]:
     """Every generated file and its content."""
     files = _templates(assignment)
+    uses_solution = any(f.reference == SOLUTION_REFERENCE for f in assignment.functions.values())
+    solution = runpy.run_path(str(assignment.solution), run_name="solution") if uses_solution else None
     for hidden in (False, True):
-        cases, expected = {}, {}
+        cases, expected, recipes = {}, {}, {}
         for spec in assignment.functions.values():
             chosen = [c for c in spec.cases if c.hidden == hidden]
             job = _job(spec, assignment, chosen)
+            reference = reference_function(assignment, spec, solution) if chosen else None
             for case in chosen:
                 inputs = build_inputs(spec, case)
-                res = call_case(_reference(spec.reference.removeprefix("kinlab.")), job, inputs, _reference)
+                res = call_case(reference, job, inputs, _reference)
                 if res["error"]:
                     raise SpecError(f"[functions.{spec.name}] case {case.name!r}: the reference raised\n{res['error']}")
                 cases.update({f"{case.key}::{k}": v for k, v in inputs.items()})
                 expected.update({f"{case.key}::{k}": v for k, v in res["outputs"].items()})
+                recipes[case.key] = spec.recipe_id(case)
         if cases:
+            meta = {"recipes": recipes}
+            if not hidden:  # students' `kinlab check` splits points without the hidden cases file
+                meta["cases"] = {f.name: len(f.cases) for f in assignment.functions.values()}
+            cases[META] = np.array(json.dumps(meta, sort_keys=True))
             files[assignment.data_path(hidden, "cases")] = _npz_bytes(cases)
             files[assignment.data_path(hidden, "expected")] = _npz_bytes(expected)
     return files
 
 
-def stored_case_keys(path: Path) -> set[str]:
-    with np.load(path, allow_pickle=False) as npz:
-        return {k.split("::", 1)[0] for k in npz.files}
-
-
 def stale_files(assignment: Assignment) -> list[Path]:
     """Generated files that are missing or out of date.
 
-    The template and notebook must match the solution; the case files must hold exactly the
-    cases of ``assignment.toml``.  Their values are fixed data: they change only when an
+    The template and notebook must match the solution; the case files must have been built from
+    exactly the cases of ``assignment.toml`` (their recipes are stored with them).  Their values are fixed data: they change only when an
     instructor runs ``kinlab assignment build`` (so a change in kinlab's demo rigs or math
     never changes grades silently).
     """
     stale = [p for p, data in _templates(assignment).items() if not p.exists() or p.read_bytes() != data]
     for hidden in (False, True):
-        keys = {c.key for f in assignment.functions.values() for c in f.cases if c.hidden == hidden}
-        for what in ("cases", "expected"):
-            path = assignment.data_path(hidden, what)
-            if keys and (not path.exists() or stored_case_keys(path) != keys):
-                stale.append(path)
+        if stale_cases(assignment, hidden, exact=True) or (
+            any(c.hidden == hidden for f in assignment.functions.values() for c in f.cases)
+            and not assignment.data_path(hidden, "expected").exists()
+        ):
+            stale += [assignment.data_path(hidden, what) for what in ("cases", "expected")]
     return stale
 
 

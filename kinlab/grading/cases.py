@@ -4,12 +4,9 @@ A case's inputs are a flat ``{name: ndarray}`` dict (an npz file), never pickled
 skeleton ``S`` is stored as ``S.parent``, ``S.rest_T``, ``S.length``, ``S.weight_index``, ``S.xzx``,
 ``S.xzx_min``, ``S.xzx_max``; a keyframe track as ``keyframes.t`` (K,) and ``keyframes.values`` (K, 3).
 
-Recipe fields (all optional): ``rig`` (a demo rig), ``pose`` ("rest", "random", "animation" with
-``time``, or a literal (n, 3) list), ``shuffle`` (list bones children-first), ``seed``, ``scale``
-(degrees for unlimited joints), ``b`` ("ik", "all" or a list), ``xzx`` ("random" or 3 angles),
-``keyframes`` ("random" with ``n_keys``, or [[t, x, y, z], ...]), ``t``, ``vertex_stride``,
-``weights`` ("rig" or "random"), ``A`` ("random" or a list), ``goal_seed``, ``z`` ("rest",
-"random" or a list), ``dz`` ("descent" or "ascent"), ``max_step``, ``max_iters``, ``probes``.
+The recipe fields are listed (with their defaults) in :data:`kinlab.grading.spec.KEYS`; an
+argument kinlab does not know (a new function's own argument) takes its literal value from the
+case (``{ u = [1, 0, 0], angle = 30 }``).
 """
 
 from __future__ import annotations
@@ -26,10 +23,7 @@ from .spec import Case, FunctionSpec, SpecError
 __all__ = ["SKELETON_FIELDS", "build_inputs", "decode_keyframes", "decode_skeleton", "encode_skeleton"]
 
 SKELETON_FIELDS = ("parent", "rest_T", "length", "weight_index", "xzx", "xzx_min", "xzx_max")
-_KNOWN = {
-    "name", "rig", "pose", "time", "shuffle", "seed", "scale", "b", "xzx", "keyframes", "n_keys", "t",
-    "vertex_stride", "weights", "A", "goal_seed", "z", "dz", "max_step", "max_iters", "probes",
-}  # fmt: skip
+_COMPOSITE = ("skeleton", "keyframes", "f", "grad_f", "proj_z")  # arguments rebuilt from several arrays
 
 
 def encode_skeleton(skel: Skeleton, prefix: str = "skeleton") -> dict[str, np.ndarray]:
@@ -66,9 +60,6 @@ def build_inputs(spec: FunctionSpec, case: Case) -> dict[str, np.ndarray]:
     """The input arrays of one case, from its recipe (deterministic: seeded)."""
     r = case.recipe
     where = f"[functions.{spec.name}] case {case.name!r}"
-    unknown = sorted(set(r) - _KNOWN)
-    if unknown:
-        raise SpecError(f"{where}: unknown fields {unknown}; expected some of {sorted(_KNOWN)}")
     rng = np.random.default_rng(int(r.get("seed", 0)))
     scale = float(r.get("scale", 60.0))
     out: dict[str, Any] = {}
@@ -136,6 +127,17 @@ def build_inputs(spec: FunctionSpec, case: Case) -> dict[str, np.ndarray]:
     for name, default in (("max_step", 10000.0), ("max_iters", 50)):
         if name in spec.args:
             out[name] = np.asarray(r.get(name, default))
+    for name in spec.args:  # arguments kinlab does not know: literal values from the case
+        if name in out or name in _COMPOSITE:
+            continue
+        if name not in r:
+            raise SpecError(f"{where}: no value for argument {name!r}; add {name} = <literal value> to the case")
+        try:
+            out[name] = np.asarray(r[name])
+        except ValueError:  # a ragged list
+            out[name] = np.empty(0, object)
+        if out[name].dtype == object:
+            raise SpecError(f"{where}: {name} = {r[name]!r}; expected a number, a string or a rectangular list")
     if spec.returns == "objective":
         m = int(r.get("probes", 4))
         out["probes"] = np.stack([_random_pose(skel, rng, 120.0, clip=False).ravel() for _ in range(m)])

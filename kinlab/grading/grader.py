@@ -19,34 +19,79 @@ from typing import Any
 
 import numpy as np
 
+import kinlab
+
 from .. import __version__
+from ..errors import KinlabError
 from .compare import describe_call, judge
 from .runner import resolve
 from .sandbox import ChildResult, Limits, Sandbox
-from .spec import Assignment, Case, FunctionSpec
+from .spec import Assignment, Case, FunctionSpec, split_points
 from .submission import SubmissionError, read_submission
 
-__all__ = ["GraderError", "grade_submission", "grader_failure", "load_cases", "write_results"]
+__all__ = ["GraderError", "case_points", "grade_submission", "grader_failure", "load_cases", "write_results"]
+
+META = "__meta__"  # cases.npz entry: JSON of what the stored cases were built from
 
 
-class GraderError(RuntimeError):
-    """The grader could not run (missing reference data, broken sandbox); not the student's fault."""
+class GraderError(KinlabError, RuntimeError):
+    """The grader could not run (missing or stale reference data, broken sandbox); not the student's fault."""
+
+
+def _read_npz(path: Path, assignment: Assignment) -> dict[str, np.ndarray]:
+    if not path.exists():
+        raise GraderError(f"{path} is missing; run `kinlab assignment build {assignment.root}` first")
+    with np.load(path, allow_pickle=False) as npz:
+        return {k: npz[k] for k in npz.files}
 
 
 def load_cases(assignment: Assignment, hidden: bool) -> tuple[dict, dict]:
     """Stored case inputs and reference outputs: ({case key: {name: array}}, same for expected)."""
     out = []
     for what in ("cases", "expected"):
-        path = assignment.data_path(hidden, what)
-        if not path.exists():
-            raise GraderError(f"{path} is missing; run `kinlab assignment build {assignment.root}` first")
         data: dict[str, dict[str, np.ndarray]] = {}
-        with np.load(path, allow_pickle=False) as npz:
-            for k in npz.files:
+        for k, v in _read_npz(assignment.data_path(hidden, what), assignment).items():
+            if k != META:
                 key, name = k.split("::", 1)
-                data.setdefault(key, {})[name] = npz[k]
+                data.setdefault(key, {})[name] = v
         out.append(data)
     return out[0], out[1]
+
+
+def stored_meta(assignment: Assignment, hidden: bool) -> dict[str, Any]:
+    """``{"recipes": {case key: recipe id}, "cases": {function: number of cases, hidden included}}``."""
+    path = assignment.data_path(hidden, "cases")
+    with np.load(path, allow_pickle=False) as npz:
+        return json.loads(str(npz[META])) if META in npz.files else {"recipes": {}, "cases": {}}
+
+
+def stale_cases(assignment: Assignment, hidden: bool, exact: bool = False) -> list[str]:
+    """Cases of the spec that differ from (or are missing in) what the stored cases were built from.
+
+    exact  also stored cases the spec no longer has (they do not matter to grading)
+    """
+    path = assignment.data_path(hidden, "cases")
+    wanted = {c.key: f.recipe_id(c) for f in assignment.functions.values() for c in f.cases if c.hidden == hidden}
+    if not path.exists():
+        return sorted(wanted)
+    stored = stored_meta(assignment, hidden)
+    bad = sorted(k for k, v in wanted.items() if stored["recipes"].get(k) != v)
+    if not hidden and assignment.hidden_loaded:
+        bad += [f"{f.name} (number of cases)" for f in assignment.functions.values()
+                if stored["cases"].get(f.name) != len(f.cases)]  # fmt: skip
+    return bad + (sorted(set(stored["recipes"]) - set(wanted)) if exact else [])
+
+
+def case_points(assignment: Assignment) -> dict[str, float]:
+    """Points of every case (public and hidden), each function's points split so they sum exactly."""
+    counts = stored_meta(assignment, False)["cases"] if not assignment.hidden_loaded else {}
+    out = {}
+    for f in assignment.functions.values():
+        public = [c for c in f.cases if not c.hidden]
+        shares = split_points(f.points, counts.get(f.name, len(f.cases)))
+        for c in f.cases:
+            out[c.key] = shares[c.index + (len(public) if c.hidden else 0)]
+    return out
 
 
 def _reference(name: str) -> Callable:
@@ -59,7 +104,8 @@ def _job(spec: FunctionSpec, assignment: Assignment, cases: list[Case]) -> dict[
         "args": list(spec.args),
         "returns": spec.returns,
         "calls": list(spec.calls),
-        "graded": list(assignment.functions),
+        "references": {c: assignment.functions[c].reference for c in spec.calls},
+        "graded": [g for g in assignment.functions if hasattr(kinlab, g)],  # kinlab's versions are forbidden
         "forbidden": list(spec.forbidden),
         "cases": [c.key for c in cases],
     }
@@ -97,23 +143,29 @@ def grade_submission(
     slot    for gradings run at the same time: each slot runs student code as its own uid
     """
     t_start = time.monotonic()
+    hidden = hidden and assignment.hidden_loaded
+    for hid in (False, True) if hidden else (False,):
+        stale = stale_cases(assignment, hid)
+        if stale:
+            folder = "hidden" if hid else "public"
+            raise GraderError(
+                f"the stored {folder} cases are out of date with {assignment.root / 'assignment.toml'} "
+                f"({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''}); "
+                f"run `kinlab assignment build {assignment.root}` (and remake the Gradescope bundle)"
+            )
     data = [load_cases(assignment, False)]
-    if hidden and assignment.data_path(True, "cases").exists():
+    if hidden and any(c.hidden for f in assignment.functions.values() for c in f.cases):
         data.append(load_cases(assignment, True))
     inputs = {k: v for d in data for k, v in d[0].items()}
     expected = {k: v for d in data for k, v in d[1].items()}
     functions = [f for f in assignment.functions.values() if only is None or f.name in only]
-    missing = [c.key for f in functions for c in f.cases if c.key not in inputs and (hidden or not c.hidden)]
-    if missing:
-        raise GraderError(
-            f"cases {missing[:5]} are in assignment.toml but not in the stored cases; "
-            f"run `kinlab assignment build {assignment.root}`"
-        )
     header: list[str] = [f"{assignment.title}: kinlab {__version__} autograder"]
+    graded = {f.name: [c for c in f.cases if hidden or not c.hidden] for f in functions}
     try:
         submission = read_submission(submission_path, (assignment.template.name, assignment.notebook.name))
     except SubmissionError as exc:
-        return _results(assignment, functions, {}, header + [f"Could not read the submission: {exc}"], t_start, None)
+        header.append(f"Could not read the submission: {exc}")
+        return _results(assignment, graded, {}, header, t_start, None)
     header.append(f"Submission: {submission.path.name} (sha256 {submission.sha256[:12]})")
     outcomes: dict[str, list[dict]] = {}
     with Sandbox(slot) as sandbox:
@@ -123,13 +175,10 @@ def grade_submission(
             where = ", ".join(map(str, assignment.protected_paths))
             note += f" (made {len(changed)} files and folders under {where} root-only first)"
         header.append(note)
-        import_note = sandbox.import_note()
-        if import_note:
-            header.append(import_note)
         import_failure: ChildResult | None = None
         import_errors: list[str] = []
         for spec in functions:
-            cases = [c for c in spec.cases if hidden or not c.hidden]
+            cases = graded[spec.name]
             if import_failure is None:
                 if log:
                     log(f"  {spec.name} ...")
@@ -146,10 +195,13 @@ def grade_submission(
             else:
                 child = import_failure
             outcomes[spec.name] = _outcomes(spec, cases, child, inputs, expected)
+        import_note = sandbox.import_note()  # after the first run: it knows the submission's imports
+        if import_note:
+            header.append(import_note)
     if import_errors:
         header.append("Your file's top-level code raised errors (the rest of it still ran):")
         header += [_indent(e) for e in import_errors]
-    return _results(assignment, functions, outcomes, header, t_start, submission)
+    return _results(assignment, graded, outcomes, header, t_start, submission)
 
 
 def _indent(text: str, pad: str = "    ") -> str:
@@ -208,33 +260,47 @@ def _cascade_line(spec, case, i, child, inputs, expected) -> str:
     return f"{head}, it passes too.)" if msg is None else f"{head}, it fails: {msg.splitlines()[0]})"
 
 
-def _results(assignment, functions, outcomes, header, t_start, submission) -> dict[str, Any]:
-    tests, per_function = [], {}
-    for spec in functions:
-        cases = outcomes.get(spec.name) or [{"case": c, "passed": False, "output": "Not graded."} for c in spec.cases]
-        each = spec.points / max(len(cases), 1)
-        got = 0.0
-        for o in cases:
+def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[str, Any]:
+    """Gradescope's results dict.  ``output`` (which students see at once) counts only the cases
+    they can see now: while hidden cases are not visible, their results are left out of it."""
+    points = case_points(assignment)
+    hide = assignment.hidden_visibility != "visible"
+    tests, per_function, shown = [], {}, {}
+    for name, cases in graded.items():
+        results = outcomes.get(name) or [{"case": c, "passed": False, "output": "Not graded."} for c in cases]
+        got = seen = seen_max = 0.0
+        for o in results:
             case = o["case"]
+            each = points[case.key]
             score = each if o["passed"] else 0.0
             got += score
+            if not (case.hidden and hide):
+                seen, seen_max = seen + score, seen_max + each
             tests.append(
                 {
-                    "name": f"{spec.name}: {case.name}" + (" (hidden)" if case.hidden else ""),
-                    "score": round(score, 4),
-                    "max_score": round(each, 4),
+                    "name": f"{name}: {case.name}" + (" (hidden)" if case.hidden else ""),
+                    "score": score,
+                    "max_score": each,
                     "status": "passed" if o["passed"] else "failed",
                     "output": o["output"],
                     "visibility": assignment.hidden_visibility if case.hidden else "visible",
-                    "extra_data": {"function": spec.name, "case": case.key, "hidden": case.hidden},
+                    "extra_data": {"function": name, "case": case.key, "hidden": case.hidden},
                 }
             )
-        per_function[spec.name] = round(got, 4)
-    score = round(sum(per_function.values()), 4)
-    max_score = float(sum(f.points for f in functions))
-    summary = [f"Score: {score:g} / {max_score:g}"] + [
-        f"  {name:40s} {s:g} / {assignment.functions[name].points:g}" for name, s in per_function.items()
-    ]
+        per_function[name] = round(got, 2)
+        shown[name] = (round(seen, 2), round(seen_max, 2))
+    score = round(sum(per_function.values()), 2)
+    max_score = round(sum(points[c.key] for cases in graded.values() for c in cases), 2)
+    hidden_max = round(sum(points[c.key] for cases in graded.values() for c in cases if c.hidden), 2)
+    if hide and hidden_max:
+        when = {"hidden": "never shown", "after_due_date": "shown after the due date",
+                "after_published": "shown once grades are published"}[assignment.hidden_visibility]  # fmt: skip
+        total = round(sum(s for s, _ in shown.values()), 2)
+        summary = [f"Visible cases: {total:g} / {round(max_score - hidden_max, 2):g} points "
+                   f"(hidden cases, {hidden_max:g} more points, are {when})"]  # fmt: skip
+    else:
+        summary = [f"Score: {score:g} / {max_score:g}"]
+    summary += [f"  {name:40s} {s:g} / {m:g}" for name, (s, m) in shown.items()]
     return {
         "score": score,
         "max_score": max_score,
@@ -246,6 +312,7 @@ def _results(assignment, functions, outcomes, header, t_start, submission) -> di
         "extra_data": {
             "kinlab": __version__,
             "assignment": assignment.name,
+            "assignment_sha256": assignment.fingerprint,
             "status": "graded",
             "submission": None if submission is None else submission.path.name,
             "sha256": None if submission is None else submission.sha256,

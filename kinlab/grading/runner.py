@@ -113,6 +113,7 @@ def load_submission(chunks: list[dict[str, Any]]) -> tuple[types.ModuleType, lis
     """
     module = types.ModuleType(SUBMISSION)
     module.__file__ = f"{SUBMISSION}.py"
+    module.display = _display  # what IPython provides in a notebook; the student may import the real one
     sys.modules[SUBMISSION] = module
     errors = []
     for chunk in chunks:
@@ -122,6 +123,10 @@ def load_submission(chunks: list[dict[str, Any]]) -> tuple[types.ModuleType, lis
         except BaseException as exc:  # student code may raise anything, SystemExit included
             errors.append(f"{chunk['label']} failed: {_student_traceback(exc)}")
     return module, errors
+
+
+def _display(*objects: Any, **kwargs: Any) -> None:
+    """IPython's ``display`` outside a notebook: shows nothing (pictures do not count)."""
 
 
 def _student_traceback(exc: BaseException, limit: int = 12) -> str:
@@ -177,8 +182,8 @@ def make_args(job: dict, inputs: dict[str, np.ndarray], reference: Callable[[str
             args.append(int(inputs[name]))
         elif kind == "float":
             args.append(float(inputs[name]))
-        else:
-            args.append(inputs[name].copy())
+        else:  # a 0-d array is a literal number or string of the case: hand it over as one
+            args.append(inputs[name].item() if inputs[name].ndim == 0 else inputs[name].copy())
     return args
 
 
@@ -239,8 +244,8 @@ def run_job(job: dict, cases: dict[str, dict[str, np.ndarray]], chunks: list[dic
         return _trusted(references[fname])
 
     # Captured before the guards go in and before student code runs (which could patch kinlab).
-    needed = {*job["graded"], *job["calls"], "end_effectors_objective_and_gradient"}
-    references = {g: resolve(f"kinlab.{g}")[2] for g in needed}
+    dotted = dict(job["references"], end_effectors_objective_and_gradient="kinlab.end_effectors_objective_and_gradient")
+    references = {g: resolve(d)[2] for g, d in dotted.items()}
     install_guards([f"kinlab.{g}" for g in job["graded"]] + job["forbidden"], job["allowed"])
     t0 = time.perf_counter()
     module, errors = load_submission(chunks)

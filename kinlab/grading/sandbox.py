@@ -9,8 +9,10 @@ Everything about running untrusted code lives in this module:
 * limits set by the child on itself before any student code runs: address space
   (``RLIMIT_AS``), CPU seconds, no core dumps, file size, open files, and, when it drops to
   the sandbox user, a process count (fork bombs); a wall-clock deadline enforced from outside;
-* when the grader runs as root (Gradescope, CI), the child imports numpy and kinlab, reads its
-  inputs, then drops to the user ``nobody`` (no groups) before it reads the submission, so it
+* when the grader runs as root (Gradescope, CI), the fork server imports numpy, kinlab and the
+  installed modules the submission's import statements name (their files may be unreadable to
+  the sandbox user, e.g. a Python under /root), the child reads its inputs, then drops to the
+  user ``nobody`` (no groups) before it runs the submission, so it
   cannot read the hidden cases, the reference outputs or the solution (root-only) and cannot
   write the results file; the grader checks those permissions before grading;
 * the child gets only the inputs of the cases of its own function, and hands back plain data
@@ -18,13 +20,15 @@ Everything about running untrusted code lives in this module:
   regular files owned by the sandbox user, size capped packed and unpacked), which the grader
   compares in its own process: nothing the child does to numpy, to kinlab or to its own
   interpreter reaches the grader;
-* its output is captured to a file and truncated; when it ends (or is killed), every process
+* what it prints goes to a stream that keeps the first ``output_kb`` and drops the rest (printing
+  never fails, so it never costs points); when it ends (or is killed), every process
   it started is killed too (found by a per-grading token in their environment) and reaped by
   the fork server (a child subreaper), so nothing outlives the grading.
 """
 
 from __future__ import annotations
 
+import ast
 import io
 import json
 import os
@@ -37,6 +41,7 @@ import signal
 import stat
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 import zipfile
@@ -115,6 +120,8 @@ class Sandbox:
         self._server: subprocess.Popen | None = None
         self._buf = b""
         self._token = secrets.token_hex(16)
+        self.imports: list[str] = []  # what the submission imports (set by the first run)
+        self.import_failures: dict[str, str] = {}  # of those, what the fork server could not load
 
     def __enter__(self) -> Sandbox:
         return self
@@ -157,18 +164,24 @@ class Sandbox:
         )
 
     def import_note(self) -> str | None:
-        """When the sandbox user cannot read Python's own files, say what that means."""
+        """For the instructor: modules the submission imports that the sandbox user cannot load."""
         if self.uid is None:
             return None
-        for top in {Path(sys.base_prefix), Path(sys.prefix)}:
-            blocked = _first_closed_dir(top)
-            if blocked is not None:
-                mode = stat.filemode(blocked.stat().st_mode)
-                return (
-                    f"Note: {blocked} is closed to {self.who!r} (mode {mode}), "
-                    f"so in the sandbox student code can import only what the grader preloads ({', '.join(PRELOAD)}); "
-                    f"`chmod o+rx {blocked}` lets it import anything installed."
-                )
+        blocked = next(filter(None, map(_first_closed_dir, {Path(sys.base_prefix), Path(sys.prefix)})), None)
+        if self.import_failures:
+            failed = "; ".join(f"{k}: {v}" for k, v in sorted(self.import_failures.items()))
+            fix = f"`chmod o+rx {blocked}`, or " if blocked else ""
+            return (
+                f"Note for the instructor: the submission imports modules the grader has but could not load "
+                f"for the sandbox user ({failed}); {fix}install them where {self.who!r} can read them."
+            )
+        if blocked is not None:
+            mode = stat.filemode(blocked.stat().st_mode)
+            return (
+                f"Note: {blocked} is closed to {self.who!r} (mode {mode}), so student code can import only what "
+                "the grader loads before it drops privileges (numpy, kinlab, common standard modules and the "
+                f"installed modules the submission's import statements name); `chmod o+rx {blocked}` opens the rest."
+            )
         return None
 
     # ------------------------------------------------------------------ running one job
@@ -184,7 +197,7 @@ class Sandbox:
         os.chmod(work, 0o711)
         out = work / "out"
         out.mkdir(mode=0o700)
-        job = dict(job, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=limits.cpu)
+        job = dict(job, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=limits.cpu, output_kb=limits.output_kb)
         job["user"] = None if self.uid is None else [self.uid, self.gid]
         (work / "job.json").write_text(json.dumps(job))
         (work / "chunks.json").write_text(json.dumps(chunks))
@@ -197,9 +210,13 @@ class Sandbox:
             "PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(out), "TMPDIR": str(out), "LANG": "C.UTF-8",
             "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
             "NUMEXPR_NUM_THREADS": "1", "MPLBACKEND": "Agg", _TOKEN: self._token,
+            # matplotlib's font cache, built once by the fork server where it can write
+            "MPLCONFIGDIR": os.environ.get("MPLCONFIGDIR", str(Path.home() / ".config" / "matplotlib")),
         }  # fmt: skip
         (work / "log").touch(mode=0o600)
         t0 = time.monotonic()
+        if not self.imports:
+            self.imports = submission_imports(chunks)
         server = self._fork_server(env)
         server.stdin.write(json.dumps({"work": str(work), "out": str(out), "env": env}) + "\n")
         server.stdin.flush()
@@ -208,7 +225,7 @@ class Sandbox:
             raise SandboxError(f"the sandbox's fork server did not start a child:\n{_server_log(self.base)}")
         stopped, phase = self._wait(pid, out, limits, t0)
         _kill_all(self._token, keep=server.pid)
-        output = _truncate(_read_capped(work / "log", None, _FILE_LIMIT + 4096), limits.output_kb * 1024)
+        output = _truncate(_read_capped(work / "log", None, limits.output_kb * 1024 + 4096), limits.output_kb * 1024)
         seconds = time.monotonic() - t0
         files = self._collect(out)
         shutil.rmtree(work, ignore_errors=True)
@@ -242,11 +259,15 @@ class Sandbox:
         )
         with open(self.base / "server.log", "wb") as log:
             self._server = subprocess.Popen(
-                [sys.executable, "-B", "-E", "-s", "-c", boot, json.dumps(PRELOAD)],
+                [sys.executable, "-B", "-E", "-s", "-c", boot, json.dumps(PRELOAD), json.dumps(self.imports)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True, bufsize=0,
                 cwd=self.base, env=env, start_new_session=True, close_fds=True,
             )  # fmt: skip
         self._buf = b""
+        hello = self._read_message(time.monotonic() + _BOOT_SECONDS)
+        if "failed" not in hello:
+            raise SandboxError(f"the sandbox's fork server did not start:\n{_server_log(self.base)}")
+        self.import_failures = hello["failed"]
         return self._server
 
     def _wait(self, pid: int, out: Path, limits: Limits, t0: float) -> tuple[str | None, str]:
@@ -301,6 +322,27 @@ class Sandbox:
 
 
 # ---------------------------------------------------------------------- parent-side helpers
+def submission_imports(chunks: list[dict[str, Any]]) -> list[str]:
+    """Dotted module names the submission's import statements name (anywhere in its code).
+
+    ``from a.b import c`` gives ``a.b`` and ``a.b.c`` (``c`` may be a submodule); relative
+    imports are left out.  Chunks that do not parse are skipped (they fail in the child anyway).
+    """
+    names: dict[str, None] = {}
+    for chunk in chunks:
+        try:
+            tree = ast.parse(chunk["source"])
+        except (SyntaxError, ValueError):
+            continue
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names.update((a.name, None) for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names[node.module] = None
+                names.update((f"{node.module}.{a.name}", None) for a in node.names if a.name != "*")
+    return list(names)
+
+
 def _first_closed_dir(path: Path) -> Path | None:
     """The first folder on the way to ``path`` that others cannot enter, or None."""
     for p in [*reversed(path.parents), path]:
@@ -328,13 +370,13 @@ def _read_capped(path: Path, uid: int | None, limit: int) -> bytes | None:
 
 
 def _truncate(data: bytes | None, limit: int) -> str:
+    """The first ``limit`` characters of the output (the child already dropped the rest)."""
     if not data:
         return ""
     text = data.decode("utf-8", errors="replace")
-    if len(text) <= limit:
+    if len(text) <= limit + 200:  # room for the child's own note of what it dropped
         return text
-    head, tail = text[: limit * 3 // 4], text[-limit // 4 :]
-    return f"{head}\n... ({len(text) - len(head) - len(tail)} characters of output cut) ...\n{tail}"
+    return f"{text[:limit]}\n... (the rest of the output was cut) ..."
 
 
 def _exit_reason(rc: int, limits: Limits) -> str:
@@ -403,15 +445,17 @@ def _server_log(base: Path) -> str:
 def _server_main() -> None:
     """The fork server: preload, then for each request fork a child that runs :func:`_child_main`.
 
-    It runs no student code itself: every child starts from this clean, preloaded state.
+    It runs no student code itself: every child starts from this clean, preloaded state.  Its first
+    line on stdout says which of the submission's imports it could not load.
     """
-    import importlib
+    import contextlib
 
-    for name in json.loads(sys.argv[1]):
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            pass
+    sys.path[:] = [p for p in sys.path if p not in ("", ".")]  # the cwd holds children's folders
+    with contextlib.redirect_stdout(sys.stderr):  # stdout is the grader's pipe: no module may print there
+        for name in json.loads(sys.argv[1]):
+            _preload(name)
+        failed = {name: why for name in json.loads(sys.argv[2]) if (why := _preload(name, installed_only=True))}
+    print(json.dumps({"failed": failed}), flush=True)
     try:  # orphaned descendants of a child become ours, so they can be reaped (no zombies left)
         import ctypes
 
@@ -454,6 +498,48 @@ def _server_main() -> None:
         print(json.dumps({"rc": os.waitstatus_to_exitcode(status)}), flush=True)
 
 
+_NEVER = {"antigravity", "this", "__hello__", "__phello__"}  # modules that act when imported
+
+
+def _preload(name: str, installed_only: bool = False) -> str | None:
+    """Import ``name`` in the fork server; None when loaded (or not worth reporting), else why not.
+
+    installed_only  (the submission's own imports) only modules installed with this Python or kinlab,
+                    never one found in a working folder (that could be a file a student wrote)
+    """
+    import importlib
+    import importlib.util
+
+    top = name.partition(".")[0]
+    if installed_only:
+        try:
+            spec = importlib.util.find_spec(top)
+        except (ImportError, ValueError):
+            return None
+        if spec is None or top in _NEVER or not _installed(spec):
+            return None  # unknown here: the student's own error when the child imports it
+    try:
+        importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        # `from a import b` where b is an attribute, not a submodule: nothing to report
+        return None if exc.name == name or not installed_only else f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # a library that fails to import as the grader: the instructor must know
+        return f"{type(exc).__name__}: {exc}" if installed_only else None
+    return None
+
+
+def _installed(spec: Any) -> bool:
+    """Whether a module spec lies in this Python's library folders (or is kinlab itself)."""
+    import site
+
+    if spec.origin in ("built-in", "frozen") or spec.name == "kinlab":
+        return True
+    roots = [p for k, p in sysconfig.get_paths().items() if k.endswith(("stdlib", "lib"))] + site.getsitepackages()
+    roots = {Path(p).resolve() for p in roots}
+    places = [spec.origin] if spec.origin else list(spec.submodule_search_locations or [])
+    return bool(places) and all(any(Path(p).resolve().is_relative_to(r) for r in roots) for p in places)
+
+
 def _reap_zombies(patience: float = 1.0) -> None:
     """Collect the exit status of every finished descendant (killed leftovers of the last job)."""
     until = time.monotonic() + patience
@@ -466,6 +552,35 @@ def _reap_zombies(patience: float = 1.0) -> None:
             if time.monotonic() > until:
                 return
             time.sleep(0.005)
+
+
+class _CappedStream(io.TextIOBase):
+    """stdout and stderr of the student process: the first ``limit`` characters are written to
+    ``fd``, the rest counted and dropped, so printing never fails (no "File too large")."""
+
+    def __init__(self, fd: int, limit: int) -> None:
+        self.fd, self.room, self.dropped = fd, limit, 0
+
+    def write(self, text: str) -> int:
+        keep, rest = text[: self.room], len(text) - min(len(text), self.room)
+        if keep:
+            self.room -= len(keep)
+            data = keep.encode("utf-8", errors="replace")
+            while data:
+                data = data[os.write(self.fd, data) :]
+        self.dropped += rest
+        return len(text)
+
+    def writable(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def close_note(self) -> None:
+        if self.dropped:
+            self.room = 200
+            self.write(f"\n... ({self.dropped} characters of output cut) ...\n")
 
 
 def _child_main(work: str) -> None:
@@ -502,7 +617,7 @@ def _child_main(work: str) -> None:
     Path("ready").write_text("1")
     from .runner import run_job
 
+    sys.stdout = sys.stderr = stream = _CappedStream(1, job["output_kb"] << 10)
     run_job(job, cases, chunks, Path.cwd())
-    sys.stdout.flush()
-    sys.stderr.flush()
+    stream.close_note()
     os._exit(0)  # no atexit hooks, no finalizers: nothing student code registered runs after this

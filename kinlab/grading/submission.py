@@ -1,8 +1,11 @@
 """Reading a submission: a ``.py`` file, a ``.ipynb`` notebook, or a folder holding one of them.
 
-The code becomes *chunks* run one after another in the student process: the notebook's code
-cells in order, or the top-level statements of a ``.py`` file.  A chunk that fails costs only
-what it would have defined.
+The code becomes *chunks* run one after another in the student process: the top-level
+statements of a ``.py`` file, or of each notebook code cell in order.  A chunk that fails costs
+only what it would have defined.  In notebooks, IPython's own syntax is not Python: line magics
+(``%matplotlib inline``), shell escapes (``!pip install``, ``x = !ls``) and help (``np.dot?``) are
+skipped, and so are cells of a non-Python cell magic (``%%bash``); ``%%time`` and the like run
+their body.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ from ..errors import KinlabValueError
 
 __all__ = ["Submission", "SubmissionError", "read_submission"]
 
-_MAGIC = re.compile(r"^(\s*)([%!].*)$")
+_MAGIC = re.compile(r"^(\s*)([%!].*|\w+\s*=\s*[%!].*|[\w.]+\?\??)\s*$")
+_PYTHON_CELL_MAGICS = {"time", "timeit", "capture", "prun", "python", "python3", "debug"}
 
 
 class SubmissionError(KinlabValueError):
@@ -69,19 +73,20 @@ def read_submission(path: str | Path, expected: tuple[str, ...] = ()) -> Submiss
     return Submission(path, chunks, hashlib.sha256(raw).hexdigest())
 
 
-def _python_chunks(name: str, text: str) -> list[dict]:
+def _python_chunks(name: str, text: str, label: str | None = None) -> list[dict]:
+    """One chunk per top-level statement (padded so tracebacks show the file's line numbers)."""
+    label = label or name
     try:
         tree = ast.parse(text)
     except SyntaxError as exc:
-        # Run it whole: compiling in the child reports the syntax error, costing every function.
-        return [{"label": f"{name}", "filename": name, "source": text, "error": str(exc)}]
+        # Run it whole: compiling in the child reports the syntax error, costing what it defines.
+        return [{"label": label, "filename": name, "source": text, "error": str(exc)}]
     lines = text.splitlines(keepends=True)
     chunks = []
     for node in tree.body:
         start = node.lineno - 1 if not getattr(node, "decorator_list", None) else node.decorator_list[0].lineno - 1
-        # Pad with blank lines so tracebacks show the file's own line numbers.
         source = "\n" * start + "".join(lines[start : node.end_lineno])
-        chunks.append({"label": f"{name}, line {start + 1}", "filename": name, "source": source})
+        chunks.append({"label": f"{label}, line {start + 1}", "filename": name, "source": source})
     return chunks
 
 
@@ -96,8 +101,11 @@ def _notebook_chunks(path: Path, text: str) -> list[dict]:
         if not isinstance(cell, dict) or cell.get("cell_type") != "code":
             continue
         src = cell.get("source", "")
-        src = "".join(src) if isinstance(src, list) else str(src)
-        # IPython magics and shell escapes are not Python: keep them as comments.
-        src = "\n".join(_MAGIC.sub(r"\1# \2", line) for line in src.splitlines())
-        chunks.append({"label": f"{path.name}, cell {i + 1}", "filename": f"{path.name} cell {i + 1}", "source": src})
+        lines = ("".join(src) if isinstance(src, list) else str(src)).splitlines()
+        if lines and lines[0].lstrip().startswith("%%"):
+            if lines[0].lstrip()[2:].split(" ")[0] not in _PYTHON_CELL_MAGICS:
+                continue  # %%bash, %%html, %%writefile ...: not Python
+            lines[0] = "# " + lines[0]
+        src = "\n".join(_MAGIC.sub(r"\1# \2", line) for line in lines)
+        chunks += _python_chunks(f"{path.name} cell {i + 1}", src, f"{path.name}, cell {i + 1}")
     return chunks
