@@ -1,8 +1,12 @@
-"""Grading a folder of submissions: one results.json each, a CSV gradebook, resumable.
+"""Grading a folder of submissions: one results.json each, a CSV gradebook, resumable, stoppable.
 
-Each entry of the folder (a ``.py``, a ``.ipynb`` or a folder) is one student, named by the
-entry (without the extension).  A submission already graded (its results.json holds the same
-submission hash) is not graded again, so an interrupted batch resumes where it stopped.
+Each entry of the folder (a ``.py``, a ``.ipynb`` or a folder) is one submission, named by the
+entry (without the extension).  A Gradescope export (``submission_metadata.yml`` beside
+``submission_NNN/`` folders) gives each submission its students' names, ids and emails.  A
+submission already graded (its results.json holds the same submission hash and the same
+assignment fingerprint: spec, cases and references) is not graded again unless ``force``, so an
+interrupted batch resumes where it stopped.  Ctrl-C stops the running gradings at once (their
+processes are killed), writes the gradebook of what is done and says how to resume.
 """
 
 from __future__ import annotations
@@ -10,33 +14,81 @@ from __future__ import annotations
 import csv
 import json
 import queue
+import signal
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any, TextIO
 
+from ..errors import KinlabError
 from .grader import grade_submission, grader_failure, write_results
+from .sandbox import Sandbox
 from .spec import Assignment
 from .submission import read_submission
 
-__all__ = ["find_submissions", "grade_batch", "write_gradebook"]
+__all__ = ["BatchInterrupted", "find_submissions", "grade_batch", "read_gradescope_metadata", "write_gradebook"]
+
+METADATA = "submission_metadata.yml"
+
+
+class BatchInterrupted(KinlabError):
+    """The batch was stopped (Ctrl-C); the message says what was done and how to resume."""
 
 
 def find_submissions(folder: Path) -> dict[str, Path]:
-    """Student id -> submission path, for each ``.py``, ``.ipynb`` or folder in ``folder``."""
+    """Submission id -> path, for each ``.py``, ``.ipynb`` or folder in ``folder``."""
     entries = sorted(p for p in folder.iterdir() if not p.name.startswith((".", "_")))
     entries = [p for p in entries if p.is_dir() or p.suffix in (".py", ".ipynb")]
     stems = [p.stem if p.is_file() else p.name for p in entries]
     return {(s if stems.count(s) == 1 else p.name): p for s, p in zip(stems, entries, strict=True)}
 
 
-def _finished(results_path: Path, submission: Path, assignment: Assignment) -> bool:
+def read_gradescope_metadata(path: Path) -> dict[str, dict[str, str]]:
+    """``submission_metadata.yml`` of a Gradescope export: submission id -> {student, sid, email}.
+
+    Gradescope writes Ruby-style keys (``:submitters:``) and may tag values (``!ruby/object``);
+    both are read as plain data.  Group submissions list every member, joined by "; ".
+    """
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    def untagged(loader: Loader, suffix: str, node: yaml.Node) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            return loader.construct_mapping(node, deep=True)
+        if isinstance(node, yaml.SequenceNode):
+            return loader.construct_sequence(node, deep=True)
+        return loader.construct_scalar(node)
+
+    Loader.add_multi_constructor("!", untagged)
+    try:
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=Loader) or {}
+    except yaml.YAMLError as exc:
+        raise KinlabError(f"{path}: not readable as YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise KinlabError(f"{path}: expected a mapping of submission ids, found {type(data).__name__}")
+
+    def field(table: Any, name: str) -> Any:
+        return table.get(f":{name}", table.get(name)) if isinstance(table, dict) else None
+
+    out = {}
+    for sub_id, entry in data.items():
+        people = [p for p in field(entry, "submitters") or [] if isinstance(p, dict)]
+        out[str(sub_id)] = {
+            k: "; ".join(str(field(p, key) or "") for p in people)
+            for k, key in (("student", "name"), ("sid", "sid"), ("email", "email"))
+        }
+    return out
+
+
+def _finished(results_path: Path, submission: Path, assignment: Assignment, fingerprint: str) -> bool:
     try:
         old = json.loads(results_path.read_text())
         extra = old["extra_data"]
-        if extra.get("status") != "graded" or extra.get("assignment") != assignment.name:
+        if extra.get("status") != "graded" or extra.get("assignment_sha256") != fingerprint:
             return False
         expected = (assignment.template.name, assignment.notebook.name)
         return extra.get("sha256") == read_submission(submission, expected).sha256
@@ -63,21 +115,36 @@ class _Progress:
 
 
 def grade_batch(
-    folder: str | Path, assignment: Assignment, out: str | Path, *, jobs: int = 1, stream: TextIO | None = None
+    folder: str | Path,
+    assignment: Assignment,
+    out: str | Path,
+    *,
+    jobs: int = 1,
+    force: bool = False,
+    stream: TextIO | None = None,
 ) -> Path:
-    """Grade every submission in ``folder`` into ``out/STUDENT/results.json``; returns the gradebook path."""
+    """Grade every submission in ``folder`` into ``out/ID/results.json``; returns the gradebook path.
+
+    force   grade again what is already graded
+    raises  BatchInterrupted on Ctrl-C, after writing the gradebook of what was done
+    """
     folder, out = Path(folder), Path(out)
     subs = find_submissions(folder)
+    people = read_gradescope_metadata(folder / METADATA) if (folder / METADATA).exists() else {}
     out.mkdir(parents=True, exist_ok=True)
+    fingerprint = assignment.fingerprint
     progress = _Progress(len(subs), stream or sys.stderr)
+    stop = threading.Event()
     slots: queue.Queue[int] = queue.Queue()
     for k in range(max(jobs, 1)):
         slots.put(k)
 
     def one(student: str, path: Path) -> None:
         target = out / student / "results.json"
-        if _finished(target, path, assignment):
+        if not force and _finished(target, path, assignment, fingerprint):
             progress.step(student, "already graded")
+            return
+        if stop.is_set():
             return
         slot = slots.get()
         try:
@@ -86,22 +153,49 @@ def grade_batch(
             results = grader_failure(exc, assignment.max_score)
         finally:
             slots.put(slot)
+        if stop.is_set():  # killed half-way: not a grade
+            return
         write_results(results, target)
         progress.step(student, f"{results['score']:g} / {results['max_score']:g}")
 
-    with ThreadPoolExecutor(max_workers=max(jobs, 1)) as pool:
-        for fut in as_completed([pool.submit(one, s, p) for s, p in subs.items()]):
-            fut.result()
-    return write_gradebook(out, assignment, list(subs))
+    pool = ThreadPoolExecutor(max_workers=max(jobs, 1))
+    pending = {pool.submit(one, s, p) for s, p in subs.items()}
+    try:
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for fut in done:
+                fut.result()
+    except KeyboardInterrupt:
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None  # a second Ctrl-C waits too
+        try:
+            stop.set()
+            Sandbox.stop_all()
+            pool.shutdown(wait=True, cancel_futures=True)
+            book = write_gradebook(out, assignment, list(subs), people)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+        graded = sum((out / s / "results.json").exists() for s in subs)
+        raise BatchInterrupted(
+            f"{graded} of {len(subs)} submissions have results; gradebook of those: {book}. "
+            "Run the same command again to grade the rest (what is graded is kept)."
+        ) from None
+    pool.shutdown()
+    return write_gradebook(out, assignment, list(subs), people)
 
 
-def write_gradebook(out: Path, assignment: Assignment, students: list[str]) -> Path:
-    """``out/gradebook.csv``: one row per student, a column per function, total, max and status."""
+def write_gradebook(
+    out: Path, assignment: Assignment, students: list[str], people: dict[str, dict[str, str]] | None = None
+) -> Path:
+    """``out/gradebook.csv``: one row per submission: student, sid, email, id, a column per function,
+    total, max and status (``missing`` where it has no results yet)."""
     names = list(assignment.functions)
+    people = people or {}
     path = out / "gradebook.csv"
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["student", *names, "total", "max_score", "status"])
+        w.writerow(["student", "sid", "email", "submission", *names, "total", "max_score", "status"])
         for student in students:
             res: dict[str, Any] = {}
             try:
@@ -110,6 +204,8 @@ def write_gradebook(out: Path, assignment: Assignment, students: list[str]) -> P
                 pass
             extra = res.get("extra_data", {})
             per = extra.get("functions", {})
-            w.writerow([student, *[per.get(n, 0) for n in names], res.get("score", 0),
+            who = people.get(student, {})
+            w.writerow([who.get("student") or student, who.get("sid", ""), who.get("email", ""), student,
+                        *[per.get(n, 0) for n in names], res.get("score", 0),
                         res.get("max_score", assignment.max_score), extra.get("status", "missing")])  # fmt: skip
     return path

@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from .cases import build_inputs
-from .grader import META, _job, _reference, stale_cases
+from .grader import META, _job, _reference, load_cases, stale_cases
 from .runner import call_case, resolve
 from .spec import SOLUTION_REFERENCE, Assignment, FunctionSpec, SpecError
 from .template import make_notebook, make_template
 
-__all__ = ["build_assignment", "built_files", "reference_function", "stale_files"]
+__all__ = ["build_assignment", "built_files", "reference_function", "stale_files", "verify_references"]
 
 
 def _npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -96,7 +96,8 @@ def stale_files(assignment: Assignment) -> list[Path]:
     instructor runs ``kinlab assignment build`` (so a change in kinlab's demo rigs or math
     never changes grades silently).
     """
-    stale = [p for p, data in _templates(assignment).items() if not p.exists() or p.read_bytes() != data]
+    templates = _templates(assignment) if assignment.solution.exists() else {}  # none where only cases are
+    stale = [p for p, data in templates.items() if not p.exists() or p.read_bytes() != data]
     for hidden in (False, True):
         if stale_cases(assignment, hidden, exact=True) or (
             any(c.hidden == hidden for f in assignment.functions.values() for c in f.cases)
@@ -116,3 +117,31 @@ def build_assignment(assignment: Assignment) -> list[Path]:
         path.write_bytes(data)
         written.append(path)
     return written
+
+
+def verify_references(assignment: Assignment, rtol: float = 1e-9, atol: float = 1e-12) -> tuple[int, list[str]]:
+    """Recompute the stored reference outputs from the stored inputs with the kinlab, numpy and
+    scipy installed here; returns (cases checked, problems).  Functions whose reference is the
+    solution are not checked (the bundle does not hold it)."""
+    checked, problems = 0, []
+    for hidden in (False, True):
+        chosen = {f.name: [c for c in f.cases if c.hidden == hidden] for f in assignment.functions.values()}
+        if not any(chosen.values()):
+            continue
+        inputs, expected = load_cases(assignment, hidden)
+        for spec in assignment.functions.values():
+            if spec.reference == SOLUTION_REFERENCE or not chosen[spec.name]:
+                continue
+            job = _job(spec, assignment, chosen[spec.name])
+            reference = reference_function(assignment, spec)
+            for case in chosen[spec.name]:
+                got = call_case(reference, job, inputs[case.key], _reference)
+                checked += 1
+                if got["error"]:
+                    problems.append(f"{case.key}: the reference raised {got['error'].splitlines()[-1]}")
+                    continue
+                for k, want in expected[case.key].items():
+                    have = got["outputs"].get(k)
+                    if have is None or have.shape != want.shape or not np.allclose(have, want, rtol=rtol, atol=atol):
+                        problems.append(f"{case.key}: {k} differs from the stored reference output")
+    return checked, problems

@@ -1,23 +1,37 @@
-"""The grading sub-commands of ``kinlab``: assignment build, check, grade, grade-batch, autograder-zip."""
+"""The grading sub-commands of ``kinlab``: assignment (new, build, verify, keys), check, grade,
+grade-batch, autograder-zip."""
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 from pathlib import Path
 
 __all__ = ["add_commands"]
 
 
-def _assignment(path: str | None, near: Path | None = None):
+def _assignment(path: str | None, near: Path | None = None, hidden: bool = True):
     from .spec import load_assignment
 
     if path is None:  # the folder of the submission, then the current folder
         for folder in ([near.parent if near.is_file() else near] if near else []) + [Path.cwd()]:
             if (folder / "assignment.toml").exists():
-                return load_assignment(folder)
+                return load_assignment(folder, hidden=hidden)
         raise FileNotFoundError("no assignment.toml beside the submission or here; pass --assignment DIR")
-    return load_assignment(path)
+    return load_assignment(path, hidden=hidden)
+
+
+def _cmd_new(args: argparse.Namespace) -> int:
+    from .build import build_assignment
+    from .scaffold import new_assignment
+    from .spec import load_assignment
+
+    folder = new_assignment(args.folder)
+    build_assignment(load_assignment(folder))
+    print(f"wrote {folder}: assignment.toml, solution/{folder.name}.py, hidden/cases.toml, the template and cases")
+    print(f"next: edit them, `kinlab assignment build {folder}`, `kinlab check {folder}/solution/{folder.name}.py`")
+    return 0
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -36,19 +50,57 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_verify(args: argparse.Namespace) -> int:
+    import numpy as np
+    import scipy
+
+    from .build import verify_references
+
+    a = _assignment(args.assignment)
+    checked, problems = verify_references(a)
+    versions = f"numpy {np.__version__}, scipy {scipy.__version__}"
+    for p in problems:
+        print(f"  {p}")
+    if problems:
+        print(f"{a.name}: {len(problems)} stored reference outputs differ from what kinlab computes with {versions}")
+        return 1
+    print(f"{a.name}: the stored reference outputs of {checked} cases hold with {versions}")
+    return 0
+
+
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from .spec import keys_table
+
+    print(keys_table())
+    return 0
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
     from .grader import grade_submission
+    from .spec import SpecError
 
-    a = _assignment(args.assignment, Path(args.submission))
+    a = _assignment(args.assignment, Path(args.submission), hidden=False)
+    for name in args.function or []:
+        if name not in a.functions:
+            close = difflib.get_close_matches(name, list(a.functions), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f"; the graded functions: {', '.join(a.functions)}"
+            raise SpecError(f"--function {name!r} is not a graded function of {a.name}{hint}")
     res = grade_submission(args.submission, a, hidden=False, only=args.function or None)
     head = res["output"].split("\nScore:")[0].splitlines()
-    print("\n".join(line for line in head if not line.startswith(("Sandbox:", "Note:"))))  # grader-side notes
+    print("\n".join(line for line in head if not line.startswith(("Sandbox:", "Note"))))  # grader-side notes
+    per: dict[str, list[float]] = {}
     for t in res["tests"]:
         mark = "ok  " if t["status"] == "passed" else "FAIL"
-        print(f"{mark} {t['name']}")
+        print(f"{mark} {t['name']}  ({t['score']:g} / {t['max_score']:g})")
         if t["status"] != "passed" or args.verbose:
             print("\n".join("       " + line for line in t["output"].splitlines()))
-    print(f"\npublic cases: {res['score']:g} / {res['max_score']:g}  (the autograder also runs hidden cases)")
+        got = per.setdefault(t["extra_data"]["function"], [0.0, 0.0])
+        got[0], got[1] = got[0] + t["score"], got[1] + t["max_score"]
+    print("\nPublic cases, points per function (the autograder also runs hidden cases for the other points):")
+    for name, (got, most) in per.items():
+        print(f"  {name:40s} {round(got, 2):g} / {round(most, 2):g} public  (of {a.functions[name].points:g})")
+    total = sum(a.functions[n].points for n in per)
+    print(f"public cases: {res['score']:g} / {res['max_score']:g} points (of {total:g} in all)")
     return 0 if res["score"] == res["max_score"] else 1
 
 
@@ -71,10 +123,14 @@ def _cmd_grade(args: argparse.Namespace) -> int:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from .batch import grade_batch
+    from .batch import BatchInterrupted, grade_batch
 
     a = _assignment(args.assignment)
-    book = grade_batch(args.submissions, a, args.out, jobs=args.jobs)
+    try:
+        book = grade_batch(args.submissions, a, args.out, jobs=args.jobs, force=args.force)
+    except BatchInterrupted as stop:
+        print(f"\ninterrupted: {stop}", file=sys.stderr)
+        return 130
     print(f"gradebook: {book}")
     return 0
 
@@ -89,13 +145,21 @@ def _cmd_zip(args: argparse.Namespace) -> int:
 
 def add_commands(sub: argparse._SubParsersAction) -> None:
     """Register the grading sub-commands on the ``kinlab`` parser."""
-    p = sub.add_parser("assignment", help="instructors: build an assignment (template, notebook, cases, references)")
+    p = sub.add_parser("assignment", help="instructors: create, build and check an assignment")
     p2 = p.add_subparsers(dest="action", metavar="ACTION", required=True)
+    b = p2.add_parser("new", help="write a small working assignment into a new folder NAME, to start from")
+    b.add_argument("folder", help="the new folder (its name is the assignment's name)")
+    b.set_defaults(func=_cmd_new)
     b = p2.add_parser(
         "build", help="generate the student template and notebook, case inputs, reference outputs, autograder bundle"
     )
     b.add_argument("assignment", nargs="?", default=".", help="assignment folder (holding assignment.toml)")
     b.set_defaults(func=_cmd_build)
+    b = p2.add_parser("verify", help="check the stored reference outputs against the kinlab/numpy/scipy installed")
+    b.add_argument("assignment", nargs="?", default=".", help="assignment folder (holding assignment.toml)")
+    b.set_defaults(func=_cmd_verify)
+    b = p2.add_parser("keys", help="list every key of assignment.toml and the hidden cases file")
+    b.set_defaults(func=_cmd_keys)
 
     p = sub.add_parser("check", help="students: run the public cases on your file before submitting")
     p.add_argument("submission", help="your kinematics.py or kinematics.ipynb")
@@ -113,10 +177,11 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_grade)
 
     p = sub.add_parser("grade-batch", help="autograde a folder of submissions: results per student and a CSV gradebook")
-    p.add_argument("submissions", help="folder with one .py, .ipynb or folder per student")
+    p.add_argument("submissions", help="folder with one .py, .ipynb or folder per student (or a Gradescope export)")
     p.add_argument("--assignment", required=True, help="assignment folder (holding assignment.toml)")
     p.add_argument("--out", required=True, help="output folder: STUDENT/results.json and gradebook.csv")
     p.add_argument("--jobs", type=int, default=1, help="submissions graded at the same time (default 1)")
+    p.add_argument("--force", action="store_true", help="grade everything again, even what is already graded")
     p.set_defaults(func=_cmd_batch)
 
     p = sub.add_parser("autograder-zip", help="write the Gradescope autograder bundle (setup.sh, run_autograder)")

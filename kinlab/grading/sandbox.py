@@ -43,6 +43,7 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import threading
 import time
 import zipfile
 from dataclasses import dataclass, field
@@ -97,6 +98,10 @@ class ChildResult:
     seconds: float = 0.0
 
 
+_LIVE: set[Sandbox] = set()  # sandboxes in use, so an interrupted batch can stop them all
+_LIVE_LOCK = threading.Lock()
+
+
 class Sandbox:
     """Runs jobs in child processes; one instance per grading, with a private temporary folder."""
 
@@ -122,11 +127,29 @@ class Sandbox:
         self._token = secrets.token_hex(16)
         self.imports: list[str] = []  # what the submission imports (set by the first run)
         self.import_failures: dict[str, str] = {}  # of those, what the fork server could not load
+        self.stopped = False
+        self._child: int | None = None
+        with _LIVE_LOCK:
+            _LIVE.add(self)
+
+    @staticmethod
+    def stop_all() -> None:
+        """Stop every sandbox in use (Ctrl-C in a batch): kill their processes by PID, refuse new runs."""
+        with _LIVE_LOCK:
+            live = list(_LIVE)
+        for sb in live:
+            sb.stopped = True
+            for pid in (sb._child, sb._server.pid if sb._server else None):
+                if pid is not None:
+                    _kill_group(pid)
+            _kill_all(sb._token, keep=None)
 
     def __enter__(self) -> Sandbox:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        with _LIVE_LOCK:
+            _LIVE.discard(self)
         if self._server is not None:
             _kill_all(self._token, keep=self._server.pid)
             try:  # let the server reap what was killed, then stop it
@@ -193,6 +216,8 @@ class Sandbox:
         limits: Limits,
     ) -> ChildResult:
         """Run ``job`` (see :func:`kinlab.grading.runner.run_job`) on ``cases`` in a fresh child."""
+        if self.stopped:
+            raise SandboxError("the grading was stopped")
         work = Path(tempfile.mkdtemp(dir=self.base))
         os.chmod(work, 0o711)
         out = work / "out"
@@ -220,7 +245,9 @@ class Sandbox:
         server = self._fork_server(env)
         server.stdin.write(json.dumps({"work": str(work), "out": str(out), "env": env}) + "\n")
         server.stdin.flush()
-        pid = self._read_message(t0 + _BOOT_SECONDS).get("pid")
+        pid = self._child = self._read_message(t0 + _BOOT_SECONDS).get("pid")
+        if self.stopped:
+            raise SandboxError("the grading was stopped")
         if pid is None:
             raise SandboxError(f"the sandbox's fork server did not start a child:\n{_server_log(self.base)}")
         stopped, phase = self._wait(pid, out, limits, t0)
@@ -280,6 +307,8 @@ class Sandbox:
                 phase, deadline = "import", time.monotonic() + limits.import_wall
             if phase == "import" and (out / "imported.json").exists():
                 phase, deadline = "run", time.monotonic() + limits.wall
+            if self.stopped:
+                return "was stopped: the grading was interrupted", phase
             if msg.get("eof"):
                 return "was stopped: the sandbox's fork server died (did the code kill it?)", phase
             if rc is not None:
