@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .cases import build_inputs
-from .grader import META, _job, _reference, load_cases, stale_cases
+from .grader import META, load_cases, reference, sandbox_job, stale_cases
 from .runner import call_case, resolve
 from .spec import SOLUTION_REFERENCE, Assignment, FunctionSpec, SpecError
 from .template import make_notebook, make_template
@@ -55,7 +55,9 @@ def reference_function(assignment: Assignment, spec: FunctionSpec, solution: dic
             ) from None
     namespace = solution if solution is not None else runpy.run_path(str(assignment.solution), run_name="solution")
     if not callable(namespace.get(spec.name)):
-        raise SpecError(f"[functions.{spec.name}].reference = 'solution', but {assignment.solution} defines no {spec.name}")
+        raise SpecError(
+            f"[functions.{spec.name}].reference = 'solution', but {assignment.solution} defines no {spec.name}"
+        )
     return namespace[spec.name]
 
 
@@ -68,11 +70,11 @@ def built_files(assignment: Assignment) -> dict[Path, bytes]:
         cases, expected, recipes = {}, {}, {}
         for spec in assignment.functions.values():
             chosen = [c for c in spec.cases if c.hidden == hidden]
-            job = _job(spec, assignment, chosen)
-            reference = reference_function(assignment, spec, solution) if chosen else None
+            job = sandbox_job(spec, assignment, chosen)
+            ref = reference_function(assignment, spec, solution) if chosen else None
             for case in chosen:
                 inputs = build_inputs(spec, case)
-                res = call_case(reference, job, inputs, _reference)
+                res = call_case(ref, job, inputs, reference)
                 if res["error"]:
                     raise SpecError(f"[functions.{spec.name}] case {case.name!r}: the reference raised\n{res['error']}")
                 cases.update({f"{case.key}::{k}": v for k, v in inputs.items()})
@@ -92,9 +94,9 @@ def stale_files(assignment: Assignment) -> list[Path]:
     """Generated files that are missing or out of date.
 
     The template and notebook must match the solution; the case files must have been built from
-    exactly the cases of ``assignment.toml`` (their recipes are stored with them).  Their values are fixed data: they change only when an
-    instructor runs ``kinlab assignment build`` (so a change in kinlab's demo rigs or math
-    never changes grades silently).
+    exactly the cases of ``assignment.toml`` (their recipes are stored with them).  Their values
+    are fixed data: they change only when an instructor runs ``kinlab assignment build`` (so a
+    change in kinlab's demo rigs or math never changes grades silently).
     """
     templates = _templates(assignment) if assignment.solution.exists() else {}  # none where only cases are
     stale = [p for p, data in templates.items() if not p.exists() or p.read_bytes() != data]
@@ -132,10 +134,10 @@ def verify_references(assignment: Assignment, rtol: float = 1e-9, atol: float = 
         for spec in assignment.functions.values():
             if spec.reference == SOLUTION_REFERENCE or not chosen[spec.name]:
                 continue
-            job = _job(spec, assignment, chosen[spec.name])
-            reference = reference_function(assignment, spec)
+            job = sandbox_job(spec, assignment, chosen[spec.name])
+            ref = reference_function(assignment, spec)
             for case in chosen[spec.name]:
-                got = call_case(reference, job, inputs[case.key], _reference)
+                got = call_case(ref, job, inputs[case.key], reference)
                 checked += 1
                 if got["error"]:
                     problems.append(f"{case.key}: the reference raised {got['error'].splitlines()[-1]}")

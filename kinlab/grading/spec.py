@@ -334,7 +334,9 @@ def load_assignment(path: str | Path, hidden: bool = True) -> Assignment:
     for f in functions.values():
         for c in f.calls:
             if c not in functions:
-                raise unknown_key_error(f"{path.name} [functions.{f.name}].calls: not a graded function", c, set(functions))
+                raise unknown_key_error(
+                    f"{path.name} [functions.{f.name}].calls: not a graded function", c, set(functions)
+                )
             if functions[c].reference == SOLUTION_REFERENCE:
                 raise SpecError(
                     f"{path.name} [functions.{f.name}].calls names {c!r}, whose reference is the solution; the "
