@@ -10,9 +10,11 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 import zipfile
 from pathlib import Path
 
@@ -20,8 +22,10 @@ import numpy as np
 import pytest
 
 from kinlab.grading import (
+    GraderError,
     SpecError,
     SubmissionError,
+    build_assignment,
     grade_submission,
     load_assignment,
     read_submission,
@@ -182,7 +186,7 @@ def test_read_submission_py_notebook_folder(tmp_path):
     (folder / "kinematics.ipynb").write_text(make_notebook("# %%\n%matplotlib inline\nx = 1\n"))
     (folder / "notes.py").write_text("")
     sub = read_submission(folder, ("kinematics.py", "kinematics.ipynb"))
-    assert sub.path.name == "kinematics.ipynb" and "# %matplotlib inline" in sub.chunks[0]["source"]
+    assert sub.path.name == "kinematics.ipynb" and [c["source"].strip() for c in sub.chunks] == ["x = 1"]
     with pytest.raises(SubmissionError, match="2 candidate files"):
         read_submission(folder)
     with pytest.raises(SubmissionError, match="not a Jupyter notebook"):
@@ -477,7 +481,7 @@ def test_check_runs_public_cases_for_students(tmp_path):
     )  # fmt: skip
     assert r.returncode == 1
     assert "NotImplementedError: line_search: write your solution here" in r.stdout
-    assert "hidden" not in r.stdout.split("public cases:")[0]
+    assert "hidden" not in r.stdout.split("Public cases, points per function")[0]
 
 
 @pytest.mark.skipif(not IS_ROOT, reason="file ownership checks need root")
@@ -546,9 +550,12 @@ def test_gradescope_bundle_end_to_end(assignment, tmp_path):
         zf.extractall(ag / "source")
     assert "setup.sh" in names and "run_autograder" in names
     assert not any("solution" in n for n in names)
-    assert "assignment/hidden/expected.npz" in names and "kinlab-src/pyproject.toml" in names
+    assert "assignment/hidden/expected.npz" in names and "assignment/hidden/cases.toml" in names
+    wheel = next(n for n in names if n.startswith("wheels/") and n.endswith(".whl"))
+    with zipfile.ZipFile(ag / "source" / wheel) as whl:
+        assert "kinlab/grading/sandbox.py" in whl.namelist()
     setup = (ag / "source" / "setup.sh").read_text()
-    assert 'pip install --quiet "$SOURCE/kinlab-src"' in setup and "go-rwx" in setup
+    assert '"$SOURCE"/wheels/kinlab-*.whl' in setup and "go-rwx" in setup
     assert subprocess.run(["bash", "-n", str(ag / "source" / "setup.sh")]).returncode == 0
     run = ag / "run_autograder"
     run.write_bytes((ag / "source" / "run_autograder").read_bytes())
@@ -556,13 +563,13 @@ def test_gradescope_bundle_end_to_end(assignment, tmp_path):
     (ag / "submission").mkdir()
     (ag / "submission" / "kinematics.py").write_text(SOLUTION.read_text())
     env = dict(os.environ, KINLAB_AUTOGRADER_ROOT=str(ag), KINLAB_PYTHON=sys.executable,
-               PYTHONPATH=str(ag / "source" / "kinlab-src"))  # fmt: skip
+               PYTHONPATH=str(ag / "source" / wheel))  # fmt: skip
     r = subprocess.run([str(run)], env=env, capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr
     res = json.loads((ag / "results" / "results.json").read_text())
     assert res["score"] == res["max_score"] == assignment.max_score, res["output"]
     assert (
-        str(ag / "source" / "kinlab-src")
+        str(ag / "source" / wheel)
         in subprocess.run(
             [sys.executable, "-c", "import kinlab; print(kinlab.__file__)"],
             env=env,
@@ -576,3 +583,287 @@ def test_gradescope_bundle_end_to_end(assignment, tmp_path):
         assert t["extra_data"]["function"] in assignment.functions
         assert t["visibility"] == ("after_due_date" if t["extra_data"]["hidden"] else "visible")
     assert {"score", "max_score", "execution_time", "output", "tests"} <= set(res)
+
+
+# --------------------------------------------------------------------------- what students really hand in
+def test_notebook_with_matplotlib_first_cell_gets_full_marks(assignment, tmp_path):
+    """As root the sandbox user cannot read /root/.pyenv: the fork server loads what the notebook imports."""
+    nb = json.loads(make_notebook(SOLUTION.read_text()))
+    first = {"cell_type": "code", "metadata": {}, "execution_count": None, "outputs": [],
+             "source": ["%matplotlib inline\n", "import matplotlib.pyplot as plt\n", "import numpy as np"]}  # fmt: skip
+    lines = ["plt.plot([1, 2])\n", "plt.show()\n", "display(np.eye(2))\n", "x = !ls\n", "np.dot?"]
+    plot = {"cell_type": "code", "metadata": {}, "execution_count": None, "outputs": [], "source": lines}
+    nb["cells"] = [first, nb["cells"][2], plot, *nb["cells"][3:]]  # the solution's own import cell replaced
+    assert "import numpy" not in "".join(nb["cells"][1]["source"])
+    (tmp_path / "kinematics.ipynb").write_text(json.dumps(nb))
+    names = ["euler_angles_to_transform", "catmull_rom_interpolation"]
+    res = grade_submission(tmp_path / "kinematics.ipynb", fast(assignment, names=names))
+    assert res["score"] == res["max_score"] == 20, res["output"]
+    assert "raised errors" not in res["output"] and "Note for the instructor" not in res["output"]
+
+
+def test_one_failing_statement_in_a_cell_costs_only_what_it_leaves_undefined(assignment, tmp_path):
+    source = SOLUTION.read_text().replace("import kinlab as kl", "import kinlab as kl\nimport not_a_module_anywhere")
+    (tmp_path / "a.py").write_text(source)
+    nb = json.loads(make_notebook(source))
+    (tmp_path / "b.ipynb").write_text(json.dumps(nb))
+    names = ["euler_angles_to_transform", "forward_kinematics"]
+    for sub in ("a.py", "b.ipynb"):
+        res = grade_submission(tmp_path / sub, fast(assignment, names=names))
+        assert res["score"] == 20 and "No module named 'not_a_module_anywhere'" in res["output"], res["output"]
+
+
+@pytest.mark.skipif(not IS_ROOT, reason="the solution is protected from the sandbox user only as root")
+def test_import_statements_never_preload_files_from_working_folders(assignment, tmp_path):
+    """The fork server imports (as root) only installed modules, never the repository's own files."""
+    from kinlab.grading.sandbox import submission_imports
+
+    src = "from assignments.kinematics.solution.kinematics import *\nimport numpy.linalg\nfrom math import pi\n"
+    (tmp_path / "kinematics.py").write_text(src)
+    assert submission_imports(read_submission(tmp_path / "kinematics.py").chunks) == [
+        "assignments.kinematics.solution.kinematics", "numpy.linalg", "math", "math.pi"
+    ]  # fmt: skip
+    res = grade_submission(tmp_path / "kinematics.py", fast(assignment, names=["euler_angles_to_transform"]))
+    assert res["score"] == 0, res["output"]
+
+
+def test_printing_a_lot_never_costs_points(assignment, tmp_path):
+    flood = "    for i in range(40_000):\n        print('line', i, 'x' * 1000)\n"
+    source = SOLUTION.read_text().replace(
+        "    # BEGIN SOLUTION\n    c1, c2, c3", "    # BEGIN SOLUTION\n" + flood + "    c1, c2, c3"
+    )
+    assert source != SOLUTION.read_text()
+    (tmp_path / "kinematics.py").write_text(source)  # 40 MB printed per case: more than the 32 MB file limit
+    res = grade_submission(tmp_path / "kinematics.py", fast(assignment, names=["euler_angles_to_transform"]))
+    assert res["score"] == 10, outputs(res, "euler_angles_to_transform")[:3000]
+    out = outputs(res, "euler_angles_to_transform")
+    assert "line 0 xxx" in out and "characters of output cut" in out and len(out) < 40_000
+
+
+# --------------------------------------------------------------------------- instructor slips are errors
+def spec_dir(tmp_path, toml, hidden=None):
+    folder = tmp_path / "a"
+    folder.mkdir(exist_ok=True)
+    (folder / "assignment.toml").write_text(toml)
+    if hidden is not None:
+        (folder / "hidden").mkdir(exist_ok=True)
+        (folder / "hidden" / "cases.toml").write_text(hidden)
+    return folder
+
+
+def test_unknown_keys_at_every_level_are_errors_with_a_close_match(tmp_path):
+    ok = '[assignment]\nhidden_cases = "hidden/cases.toml"\n\n[functions.forward_kinematics]\npoints = 7\n'
+    ok += 'args = ["skeleton"]\ncases = [{ rig = "finger" }]\n'
+    good = "[functions.forward_kinematics]\ncases = [{ rig = 'finger', seed = 1 }]\n"
+    assert load_assignment(spec_dir(tmp_path, ok, good)).functions["forward_kinematics"].points == 7
+    fk = r"\[functions\.forward_kinematics\]"
+    slips = {
+        ok.replace("points = 7", "point = 7"): fk + ": unknown key 'point'; did you mean 'points'",
+        ok.replace("[assignment]\n", "[assignment]\ntime_limt = 3\n"): "unknown key 'time_limt'; did you mean 'time_l",
+        ok.replace("{ rig", "{ rigg = 1, rig"): r"case 1: unknown key 'rigg'; did you mean 'rig'",
+        ok + "[function.x]\n": r"assignment\.toml: unknown key 'function'; did you mean 'functions'",
+        ok.replace("points = 7", "tolerances = { value = { rtoll = 1 } }"): "unknown key 'rtoll'; did you mean 'rtol'",
+        ok.replace("hidden/cases", "hiden/cases"): r"hidden_cases = 'hiden/cases.toml': .* does not exist",
+    }
+    for toml, message in slips.items():
+        with pytest.raises(SpecError, match=message):
+            load_assignment(spec_dir(tmp_path, toml, good))
+    wrong = good.replace("[functions.forward_kinematics]", "[functions.forward_kinematic]")
+    with pytest.raises(
+        SpecError, match=r"cases\.toml \[functions\.forward_kinematic\].*did you mean 'forward_kinematics'"
+    ):
+        load_assignment(spec_dir(tmp_path, ok, wrong))
+    with pytest.raises(SpecError, match="unknown key 'case'; did you mean 'cases'"):
+        load_assignment(spec_dir(tmp_path, ok, good.replace("cases =", "case =")))
+    assert not load_assignment(
+        spec_dir(tmp_path, ok.replace("hidden/cases", "hiden/cases")), hidden=False
+    ).hidden_loaded
+
+
+def test_every_spec_key_is_documented_in_one_place():
+    from kinlab.grading.spec import KEYS
+
+    r = subprocess.run([sys.executable, "-m", "kinlab", "assignment", "keys"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0
+    for keys in KEYS.values():
+        for key in keys:
+            assert f"| `{key}` |" in r.stdout
+    toml = (ASSIGNMENT / "assignment.toml").read_text()
+    used = set(re.findall(r"^(\w+) =", toml, re.M)) | set(re.findall(r"[{,] (\w+) = ", toml))
+    documented = {k for keys in KEYS.values() for k in keys}
+    outputs_named = {"f", "grad_f", "proj_z", "energy"}  # tolerances per output, documented with `tolerances`
+    assert used - outputs_named <= documented, used - outputs_named - documented
+    assert all(name in r.stdout for name in outputs_named)
+
+
+def test_new_assignment_builds_and_its_solution_gets_full_marks(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "kinlab", "assignment", "new", str(tmp_path / "week1")],
+                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    a = load_assignment(tmp_path / "week1")
+    assert not stale_files(a) and a.functions["rotate_about_z"].reference == "solution"
+    res = grade_submission(a.solution, a)
+    assert res["score"] == res["max_score"] == 100, res["output"]
+    assert grade_submission(a.template, a)["score"] == 0
+    inputs, _ = load_cases(a, False)
+    assert inputs["rotate_about_z/public-0"]["degrees"] == 90  # the case's own literal argument
+    with pytest.raises(SpecError, match="not empty"):
+        from kinlab.grading.scaffold import new_assignment
+
+        new_assignment(tmp_path / "week1")
+
+
+def test_stale_assignment_is_refused_by_the_bundle_the_grader_and_check(assignment, tmp_path):
+    copy = tmp_path / "kinematics"
+    shutil.copytree(ASSIGNMENT, copy, ignore=shutil.ignore_patterns("build"))
+    toml = copy / "assignment.toml"
+    toml.write_text(toml.read_text().replace("seed = 2 }", "seed = 200 }"))  # a case edited, not rebuilt
+    stale = load_assignment(copy)
+    assert stale_files(stale) and copy / "public" / "cases.npz" in stale_files(stale)
+    with pytest.raises(GraderError, match=r"out of date.*kinlab assignment build"):
+        make_autograder_zip(stale, tmp_path / "autograder.zip")
+    assert not (tmp_path / "autograder.zip").exists()
+    with pytest.raises(GraderError, match=r"forward_kinematics/public-1.*kinlab assignment build"):
+        grade_submission(SOLUTION, stale)
+    r = subprocess.run([sys.executable, "-m", "kinlab", "check", str(copy / "kinematics.py")],
+                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 1 and "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "out of date" in r.stderr
+
+
+# --------------------------------------------------------------------------- points and visibility
+def test_points_split_so_they_sum_exactly_and_hidden_results_stay_hidden(assignment, tmp_path):
+    # correct on the public cases, wrong on the hidden "large angles" case only
+    source = SOLUTION.read_text().replace(
+        "    c1, c2, c3 = np.cos(np.deg2rad(xzx))",
+        "    if max(abs(a) for a in xzx) > 360:\n        return np.eye(4)\n    c1, c2, c3 = np.cos(np.deg2rad(xzx))",
+    )
+    (tmp_path / "kinematics.py").write_text(source)
+    res = grade_submission(tmp_path / "kinematics.py", fast(assignment, names=["euler_angles_to_transform"]))
+    tests = res["tests"]
+    assert [t["max_score"] for t in tests] == [2.0] * 5 and res["score"] == 8.0
+    assert res["output"].splitlines()[-2:] == [
+        "Visible cases: 6 / 6 points (hidden cases, 4 more points, are shown after the due date)",
+        f"  {'euler_angles_to_transform':40s} 6 / 6",
+    ]
+    catmull = grade_submission(tmp_path / "kinematics.py", fast(assignment, names=["catmull_rom_interpolation"]))
+    shares = [t["max_score"] for t in catmull["tests"]]
+    assert len(shares) == 6 and round(sum(shares) * 100) == 1000 and max(shares) - min(shares) <= 0.011
+    visible = dataclasses.replace(assignment, hidden_visibility="visible")
+    res = grade_submission(tmp_path / "kinematics.py", fast(visible, names=["euler_angles_to_transform"]))
+    assert "Score: 8 / 10" in res["output"]
+
+
+def test_check_shows_public_points_per_function_and_refuses_unknown_names():
+    cmd = [sys.executable, "-m", "kinlab", "check", str(SOLUTION), "--assignment", str(ASSIGNMENT)]
+    r = subprocess.run([*cmd, "--function", "line_search", "--function", "copy_skeleton_at"],
+                       capture_output=True, text=True, cwd=ROOT)  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert f"  {'line_search':40s} 7.5 / 7.5 public  (of 10)" in r.stdout
+    assert "public cases: 14.17 / 14.17 points (of 20 in all)" in r.stdout
+    r = subprocess.run([*cmd, "--function", "line_serch"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 1 and "did you mean 'line_search'" in r.stderr and "Traceback" not in r.stderr
+
+
+# --------------------------------------------------------------------------- batches
+GRADESCOPE_METADATA = """\
+submission_101:
+  :submitters:
+  - :name: Ada Lovelace
+    :sid: '0001'
+    :email: ada@example.edu
+  :created_at: 2026-11-02 10:15:00.000000000 -08:00
+  :score: 0.0
+submission_102:
+  :submitters:
+  - :name: Alan Turing
+    :sid: '0002'
+    :email: alan@example.edu
+  - :name: Grace Hopper
+    :sid: '0003'
+    :email: grace@example.edu
+  :status: !ruby/object:Status
+    name: processed
+"""
+
+
+def test_batch_resume_follows_the_assignment_force_and_gradescope_names(assignment, tmp_path):
+    subs = tmp_path / "export"
+    subs.mkdir()
+    (subs / "submission_metadata.yml").write_text(GRADESCOPE_METADATA)
+    for sid in ("101", "102"):
+        (subs / f"submission_{sid}").mkdir()
+        (subs / f"submission_{sid}" / "kinematics.py").write_text(SOLUTION.read_text())
+    one = fast(assignment, names=["euler_angles_to_transform"])
+    out, log = tmp_path / "out", tmp_path / "log.txt"
+
+    def batch(a, **kw):
+        with open(log, "w") as stream:
+            return grade_batch(subs, a, out, jobs=2, stream=stream, **kw)
+
+    rows = list(csv.DictReader(open(batch(one))))
+    assert [(r["student"], r["sid"], r["email"], r["submission"]) for r in rows] == [
+        ("Ada Lovelace", "0001", "ada@example.edu", "submission_101"),
+        ("Alan Turing; Grace Hopper", "0002; 0003", "alan@example.edu; grace@example.edu", "submission_102"),
+    ]
+    batch(one)
+    assert log.read_text().count("already graded") == 2
+    batch(one, force=True)
+    assert "already graded" not in log.read_text()
+    copy = tmp_path / "kinematics"  # the instructor edits the assignment and rebuilds: old grades are stale
+    shutil.copytree(ASSIGNMENT, copy, ignore=shutil.ignore_patterns("build"))
+    toml = copy / "assignment.toml"
+    toml.write_text(toml.read_text().replace("xzx = [0, 90, 0] }", "xzx = [0, 45, 0] }"))
+    build_assignment(load_assignment(copy))
+    batch(fast(load_assignment(copy), names=["euler_angles_to_transform"]))
+    assert "already graded" not in log.read_text() and log.read_text().count("10 / 10") == 2
+
+
+def test_ctrl_c_stops_a_batch_at_once_and_writes_the_gradebook_of_what_is_done(tmp_path):
+    subs = tmp_path / "subs"
+    subs.mkdir()
+    (subs / "a_quick.py").write_text("def euler_angles_to_transform(xzx):\n    return 1\n")
+    for name in ("b_slow", "c_slow", "d_slow"):
+        (subs / f"{name}.py").write_text("while True:\n    pass\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "kinlab", "grade-batch", str(subs), "--assignment", str(ASSIGNMENT), "--out",
+         str(tmp_path / "out")], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "out" / "a_quick" / "results.json").exists():  # one graded, the next one hanging
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.1)
+    time.sleep(1.0)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    assert time.monotonic() - t0 < 3.0, err  # "within a second", with room for a loaded machine
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert "1 of 4 submissions have results" in err and "Run the same command again" in err
+    rows = {r["submission"]: r["status"] for r in csv.DictReader(open(tmp_path / "out" / "gradebook.csv"))}
+    assert rows == {"a_quick": "graded", "b_slow": "missing", "c_slow": "missing", "d_slow": "missing"}
+    time.sleep(0.2)
+    assert not [p for p in sandbox_processes() if p not in BEFORE_BATCH], "a student process outlived Ctrl-C"
+
+
+BEFORE_BATCH = set(sandbox_processes()) if IS_ROOT else set()
+
+
+# --------------------------------------------------------------------------- setup.sh without ensurepip
+def test_setup_sh_installs_python3_venv_where_ensurepip_is_missing(tmp_path):
+    """Ubuntu images without python3-venv have `python3 -m venv --help` but no ensurepip."""
+    from kinlab.grading.bundle import SETUP_SH
+
+    stubs = tmp_path / "bin"
+    stubs.mkdir()
+    (stubs / "python3").write_text(
+        '#!/bin/bash\nif [ "$1" = "-c" ]; then exit 1; fi\nif [ "$3" = "--help" ]; then exit 0; fi\nexit 3\n'
+    )  # like Ubuntu without python3-venv: `-m venv --help` works, `import ensurepip` fails
+    (stubs / "apt-get").write_text(f'#!/bin/bash\necho "$@" >> {tmp_path}/apt.log\nexit 0\n')
+    for p in stubs.iterdir():
+        p.chmod(0o755)
+    (tmp_path / "setup.sh").write_text(SETUP_SH)
+    env = {"PATH": f"{stubs}:/usr/bin:/bin", "KINLAB_AUTOGRADER_ROOT": str(tmp_path / "ag")}
+    r = subprocess.run(["bash", str(tmp_path / "setup.sh")], env=env, capture_output=True, text=True)
+    assert r.returncode == 3  # it went on to `python3 -m venv` (the stub's exit status) after installing
+    assert "install -y -q python3 python3-venv python3-pip" in (tmp_path / "apt.log").read_text()
