@@ -625,6 +625,11 @@ def test_import_statements_never_preload_files_from_working_folders(assignment, 
     ]  # fmt: skip
     res = grade_submission(tmp_path / "kinematics.py", fast(assignment, names=["euler_angles_to_transform"]))
     assert res["score"] == 0, res["output"]
+    with Sandbox() as sb:  # what the instructor reads when an installed module cannot be loaded for the sandbox
+        sb.import_failures = {"pandas": "PermissionError: [Errno 13] Permission denied: '/opt/site/pandas'"}
+        note = sb.import_note()
+    assert note.startswith("Note for the instructor") and "pandas: PermissionError" in note
+    assert "where 'nobody' can read them" in note
 
 
 def test_printing_a_lot_never_costs_points(assignment, tmp_path):
