@@ -17,6 +17,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 ASSIGNMENT = ROOT / "assignments" / "kinematics"
 SOLUTION = (ASSIGNMENT / "solution" / "kinematics.py").read_text()
+CORPUS = sorted((ROOT / "tests" / "submissions" / "correct").glob("*.*"))
 
 
 def kinlab(*args: str) -> tuple[float, float]:
@@ -41,12 +42,12 @@ def main() -> None:
                           str(tmp / "r.json")) for _ in range(3)]  # fmt: skip
         subs = tmp / "subs"
         subs.mkdir()
-        for i in range(40):  # 30 correct, 5 with a bug, 5 that do not even import
-            src = SOLUTION
-            if 30 <= i < 35:
-                src = SOLUTION.replace("sigma /= 2", "sigma /= 3")
-            elif i >= 35:
-                src = "def broken(:\n" + SOLUTION
+        for i in range(40):  # 30 correct (the corpus, cycled), 5 with a bug, 5 that do not even parse
+            if i < 30:
+                src = CORPUS[i % len(CORPUS)]
+                (subs / f"student{i:02d}{src.suffix}").write_bytes(src.read_bytes())
+                continue
+            src = SOLUTION.replace("sigma /= 2", "sigma /= 3") if i < 35 else "def broken(:\n" + SOLUTION
             (subs / f"student{i:02d}.py").write_text(src)
         batch = kinlab("grade-batch", str(subs), "--assignment", str(ASSIGNMENT), "--out", str(tmp / "out"),
                        "--jobs", "2")  # fmt: skip

@@ -207,8 +207,11 @@ class Assignment:
 
     @property
     def protected_paths(self) -> list[Path]:
-        """What student code must never read: the hidden folder and the solution."""
-        return [p for p in (self.root / "hidden", self.solution.parent) if p.exists()]
+        """What student code must never read: the hidden folder, the hidden cases and the solution."""
+        paths = dict.fromkeys([self.root / "hidden", self.solution.parent])
+        if self.hidden_cases is not None and self.hidden_cases.parent not in paths:
+            paths[self.hidden_cases] = None
+        return [p for p in paths if p.exists()]
 
     @property
     def fingerprint(self) -> str:
@@ -287,7 +290,9 @@ def load_assignment(path: str | Path, hidden: bool = True) -> Assignment:
     if not tables:
         raise SpecError(f"{path}: no [functions.NAME] tables; expected at least one graded function")
     hidden_rel = _get(head, "hidden_cases", str, "", where)
-    hidden_path = root / hidden_rel if hidden_rel else None
+    hidden_path = (root / hidden_rel).resolve() if hidden_rel else None
+    if hidden_path is not None and not hidden_path.is_relative_to(root):
+        raise SpecError(f"{where}.hidden_cases = {hidden_rel!r}; expected a file inside {root} (the bundle holds it)")
     hidden_tables: dict[str, list] = {}
     if hidden and hidden_path is not None:
         if not hidden_path.exists():
