@@ -603,7 +603,7 @@ def test_notebook_with_matplotlib_first_cell_gets_full_marks(assignment, tmp_pat
 
 
 def test_one_failing_statement_in_a_cell_costs_only_what_it_leaves_undefined(assignment, tmp_path):
-    source = SOLUTION.read_text().replace("import kinlab as kl", "import kinlab as kl\nimport not_a_module_anywhere")
+    source = SOLUTION.read_text().replace("import numpy as np", "import not_a_module_anywhere\nimport numpy as np")
     (tmp_path / "a.py").write_text(source)
     nb = json.loads(make_notebook(source))
     (tmp_path / "b.ipynb").write_text(json.dumps(nb))
