@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from types import ModuleType
 
+from . import notebook
 from .animation import INTERPOLATIONS, Animation
 from .errors import (
     KeyframeError,
@@ -31,19 +32,27 @@ from .ik import (
     solve_ik_batch,
 )
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
+from .principles import bouncing_ball, follow_through, spring_follow, squash_stretch
 from .rig import Rig
 from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
+from .rigs.bvh import BVHError, read_bvh, write_bvh
+from .rigs.gltf import write_gltf
+from .rigs.mocap import MocapRig, posed_transforms, root_transforms
+from .rigs.retarget import CMU_TO_CHARACTER, leg_length, retarget
 from .rotations import (
     axis_rotation,
     euler_angles_to_rotation,
     euler_angles_to_transform,
     is_rigid,
+    quaternion_multiply,
     quaternion_to_rotation,
     rigid_inverse,
+    rotation_to_euler_angles,
     rotation_to_quaternion,
 )
 from .skeleton import Skeleton, copy_skeleton_at, rest_transform
 from .skinning import (
+    SkinBinding,
     check_weights,
     dual_quaternion_skinning,
     lbs_matrix,
@@ -104,18 +113,24 @@ __all__ = [
     "WeightsError", "KeyframeError", "RigFileError", "KinlabWarning",
     # rotations, skeletons, forward kinematics
     "axis_rotation", "euler_angles_to_rotation", "euler_angles_to_transform",
-    "is_rigid", "rigid_inverse", "rotation_to_quaternion", "quaternion_to_rotation",
+    "is_rigid", "rigid_inverse", "rotation_to_quaternion", "quaternion_to_rotation", "quaternion_multiply",
+    "rotation_to_euler_angles",
     "Skeleton", "rest_transform", "forward_kinematics", "tips", "tails",
     # skinning
     "rigid_skinning", "linear_blend_skinning", "dual_quaternion_skinning", "lbs_matrix",
-    "stack_transforms", "check_weights",
+    "stack_transforms", "check_weights", "SkinBinding",
     # keyframes
     "linear_interpolation", "catmull_rom_interpolation", "tcb_interpolation", "hermite_interpolation",
     "catmull_rom_tangents", "tcb_tangents", "as_keyframes", "Keyframes",
     "ease_in", "ease_out", "ease_in_out", "smoothstep", "Animation", "INTERPOLATIONS",
+    # animation principles
+    "squash_stretch", "bouncing_ball", "spring_follow", "follow_through",
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
     "demo_rig", "demo_rigs", "tube_mesh",
+    # motion capture
+    "read_bvh", "write_bvh", "write_gltf", "BVHError", "MocapRig", "posed_transforms", "root_transforms",
+    "retarget", "leg_length", "CMU_TO_CHARACTER",
     # inverse kinematics
     "kinematics_jacobian", "end_effectors_objective_and_gradient", "line_search", "projected_gradient_descent",
     "solve_ik", "solve_ik_batch", "IKResult",
@@ -124,7 +139,8 @@ __all__ = [
     # the course assignment's names for the above: transformed_tips(s, b) = tips(s, b).ravel(),
     # copy_skeleton_at(s, a) = s.at(a)
     "transformed_tips", "copy_skeleton_at",
-    # notebook layer, loaded on first use (needs the jupyter extra)
-    "viz", "widgets", "Scene", "render_animation",
-    "PoseWidget", "TimelineWidget", "IKWidget", "WeightsWidget",
 ]  # fmt: skip
+# The notebook layer loads on first use and needs the jupyter extra; listed where it is installed,
+# so that `from kinlab import *` works on a core install too.
+if notebook.available():
+    __all__ += list(_LAZY)

@@ -95,6 +95,10 @@ BONE = {"parent_id": -1, "weight_id": 0, "length": 1.0, "rest_T": np.eye(4).toli
         ({"bones": [BONE], "ik_constraints": "tip"}, "ik_constraints: expected a bone index"),
         ({"bones": [BONE], "model": {"file": "missing.ply"}}, "missing.ply: no such mesh file"),
         ({"bones": [BONE], "model": {}}, "model.file: missing"),
+        ({"bones": [BONE], "weights": {"file": "w.dmat"}}, "weights: a weights file needs a model"),
+        ({"bones": [BONE], "model": {"file": 3}}, "model.file: expected a str, got int 3"),
+        ({"bones": [BONE], "ik_constraints": [0, True]}, "ik_constraints: expected a bone index or a list"),
+        ({"bones": [BONE], "fk_animation": [{"bone_id": 0, "keys": [{"t": 0, "xzx": [0, 0, 0]}]}] * 2}, "second track"),
     ],
 )
 def test_bad_rig_json(tmp_path, doc, match):
@@ -107,7 +111,12 @@ def test_weights_that_do_not_fit_the_mesh(tmp_path):
     rig = kl.demo_rig("finger")
     kl.write_rig(rig, tmp_path / "f.json")
     kl.write_dmat(tmp_path / "f.dmat", rig.weights[:-5])
-    with pytest.raises(kl.RigFileError, match=r"f.dmat: weights are 1461 x 4; expected 1466 rows"):
+    with pytest.raises(
+        kl.RigFileError, match=r"f.json: weights.file: .*f.dmat: weights are 1461 x 4; expected 1466 rows"
+    ):
+        kl.read_rig(tmp_path / "f.json")
+    (tmp_path / "f.dmat").write_text("4 2\n1\n")
+    with pytest.raises(kl.RigFileError, match=r"f.json: weights.file: .*f.dmat: the header says 4 columns x 2 rows"):
         kl.read_rig(tmp_path / "f.json")
 
 
@@ -116,7 +125,7 @@ def test_truncated_ply(tmp_path):
     kl.write_rig(rig, tmp_path / "f.json")
     data = (tmp_path / "f.ply").read_bytes()
     (tmp_path / "f.ply").write_bytes(data[: len(data) // 2])
-    with pytest.raises(kl.RigFileError, match=r"f\.ply"):
+    with pytest.raises(kl.RigFileError, match=r"f\.json: model\.file: .*f\.ply"):
         kl.read_rig(tmp_path / "f.json")
     (tmp_path / "f.ply").write_bytes(b"hello")
     with pytest.raises(kl.RigFileError, match="not a PLY file"):
@@ -126,3 +135,54 @@ def test_truncated_ply(tmp_path):
 def test_missing_file():
     with pytest.raises(kl.RigFileError, match="no such file"):
         kl.read_rig("/nonexistent/rig.json")
+
+
+def test_rig_with_slightly_negative_weights_reads_and_skins_as_given(tmp_path):
+    """Weights as libigl's bounded biharmonic weights make them: tiny negatives, here down to -1e-4.
+    The files are written by hand (not by write_rig), read back, skinned and post-processed."""
+    from reference import dqs_loop, lbs_loop
+
+    rng = np.random.default_rng(11)
+    joints = [[0, 0, 0], [1, 0, 0], [2, 0.2, 0], [3, 0, 0]]
+    skel = kl.Skeleton.from_joints(joints)
+    V, F = kl.tube_mesh([0, 0, 0], [3, 0, 0], 0.3, n_around=8, n_along=12)
+    W = kl.automatic_weights(V, F, skel, "envelope")
+    small = (W < 0.05) & (rng.uniform(size=W.shape) < 0.5)
+    W[small] = -rng.uniform(0, 5e-5, small.sum())
+    W[17, 2] = -1e-4
+    W[np.arange(len(W)), W.argmax(axis=1)] += 1 - W.sum(axis=1)  # rows sum to one, as bbw's do
+    kl.write_mesh(tmp_path / "lamp.ply", V, F)
+    kl.write_dmat(tmp_path / "lamp.dmat", W)
+    bones = [
+        {"parent_id": int(p), "weight_id": i, "length": float(skel.length[i]), "rest_T": skel.rest_T[i][:3].tolist()}
+        for i, p in enumerate(skel.parent)
+    ]
+    doc = {"model": {"file": "lamp.ply"}, "weights": {"file": "lamp.dmat"}, "bones": bones}
+    (tmp_path / "lamp.json").write_text(json.dumps(doc))
+
+    np.testing.assert_array_equal(kl.read_dmat(tmp_path / "lamp.dmat"), W)  # no warning, no change
+    most = rf"W\[17, 2\] = -0.0001 is the most negative of {int((W < 0).sum())} negative weights"
+    with pytest.warns(kl.KinlabWarning, match=most):
+        rig = kl.read_rig(tmp_path / "lamp.json")
+    np.testing.assert_array_equal(rig.weights, W)
+
+    pose = rng.uniform(-60, 60, (skel.n_bones, 3))
+    T = kl.forward_kinematics(rig.skeleton, pose)
+    np.testing.assert_allclose(rig.deform(pose), lbs_loop(V, skel.weight_index, T, W), atol=1e-12)
+    np.testing.assert_allclose(rig.deform(pose, "dqs"), dqs_loop(V, skel.weight_index, T, W), atol=1e-9)
+    for skin in (kl.SkinBinding(V, W, check=False), kl.SkinBinding(V, W, sparse=True, check=False)):
+        np.testing.assert_allclose(skin.lbs(T), lbs_loop(V, skel.weight_index, T, W), atol=1e-12)
+    with pytest.warns(kl.KinlabWarning, match=most):
+        kl.linear_blend_skinning(V, rig.skeleton, T, W)
+    with pytest.warns(kl.KinlabWarning, match=most):
+        kl.dual_quaternion_skinning(V, rig.skeleton, T, W)
+
+    for operation in (
+        lambda: kl.normalize(W),
+        lambda: kl.prune(W, 3),
+        lambda: kl.smooth(W, F, iterations=1),
+        lambda: kl.paint(W, V, [0], 1, 0.5),
+    ):
+        with pytest.warns(kl.KinlabWarning, match=most):
+            out = operation()
+        assert out.shape == W.shape and out.min() < 0  # the negatives are kept, not clipped
