@@ -9,6 +9,9 @@ not clipped nor renormalised, only reported with a :class:`KinlabWarning`; NaN/i
 For animation, :class:`SkinBinding` prepares a mesh and its weights once (validated, laid out for
 the product), so that each frame costs only the product; the one-call functions
 (:func:`linear_blend_skinning`, :func:`dual_quaternion_skinning`) build a binding per call.
+With numba installed (the ``fast`` extra), LBS with sparse weights runs a compiled loop that reads
+each weight once, compiled on first use and cached on disk; ``KINLAB_NO_NUMBA=1`` in the
+environment, read when a binding is made, keeps to numpy and scipy.
 """
 
 from __future__ import annotations
@@ -135,14 +138,15 @@ class SkinBinding:
         self.n_weights = W.shape[1]
         self.sparse = sp.issparse(W)
         self._pivot = self._row = None  # DQS sign alignment, built on its first use
+        self._kernels = _compiled() if self.sparse else None
         if sp.issparse(W):
             if copy and not converted:
                 W = W.copy()
                 W.sum_duplicates()
             self._W = W
-            # LBS as one sparse product with the vertex folded in (lbs_matrix): 4 entries per weight,
-            # which costs ~5 products to build, so only a binding that keeps its copies has it.
-            self._M = _expanded_csr(V, W) if copy else None
+            # Without numba: LBS as one sparse product with the vertex folded in (lbs_matrix), 4 entries
+            # per weight, which costs ~5 products to build, so only a binding that keeps its copies has it.
+            self._M = _expanded_csr(V, W) if copy and self._kernels is None else None
         else:
             # (nw, nv): the product reads W once, in long contiguous rows, block by block.
             self._M = None
@@ -179,6 +183,12 @@ class SkinBinding:
         S = _stack(as_array(T, "T", (self.n_bones, 4, 4)), self.weight_index, self.n_weights)  # (4 nw, 3)
         if self._M is not None:
             return self._M @ S
+        if self._kernels is not None:  # one compiled pass over W; it yields the row sums for the first check
+            sums = np.empty(self.n_vertices if self._unchecked is not None else 0)
+            W = self._W
+            posed = self._kernels.lbs_csr(W.indptr, W.indices, W.data, S.reshape(-1, 12), self.vertices, sums)
+            self._report_first(sums)
+            return posed
         # A 13th column of ones makes the blend yield each row's weight sum, for the first check.
         X = np.ones((self.n_weights, 13))
         X[:, :12] = S.reshape(-1, 12)
@@ -191,10 +201,14 @@ class SkinBinding:
             else:
                 sums = np.empty(self.n_vertices) if self._unchecked is not None else None
                 posed = _blend_and_apply(np.ascontiguousarray(X.T), self._Wt, self._Vt, sums)
-        if self._unchecked is not None:
-            _report_weights(self.weights, self._unchecked, row_sums=sums)
-            self._unchecked = None
+        self._report_first(sums)
         return posed
+
+    def _report_first(self, row_sums: np.ndarray | None = None) -> None:
+        """A binding made without copies checks its weights at its first product (``row_sums``, (nv,), if known)."""
+        if self._unchecked is not None:
+            _report_weights(self.weights, self._unchecked, row_sums=row_sums)
+            self._unchecked = None
 
     def dqs(self, T: ArrayLike) -> np.ndarray:
         """Dual quaternion skinning: blend the rigid ``T`` as unit dual quaternions (Kavan et al. 2007).
@@ -206,9 +220,7 @@ class SkinBinding:
         returns  (nv, 3) posed positions
         """
         T = as_array(T, "T", (self.n_bones, 4, 4))
-        if self._unchecked is not None:
-            _report_weights(self.weights, self._unchecked)
-            self._unchecked = None
+        self._report_first()
         nw = self.n_weights
         Tw = np.tile(np.eye(4), (nw, 1, 1))
         has = self.weight_index >= 0
@@ -238,6 +250,17 @@ class SkinBinding:
         rotated = V + 2.0 * np.cross(v, np.cross(v, V) + w * V)
         trans = 2.0 * (w * bd[:, 1:] - bd[:, :1] * v + np.cross(v, bd[:, 1:]))
         return rotated + trans
+
+
+def _compiled():
+    """The compiled kernels (module ``_kernels``), or None without numba or with ``KINLAB_NO_NUMBA`` set."""
+    if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
+        return None
+    try:
+        from . import _kernels as kernels
+    except ImportError:  # numba is not installed (or does not support this numpy)
+        return None
+    return kernels
 
 
 def _blend_and_apply(X: np.ndarray, Wt: np.ndarray, Vt: np.ndarray, sums: np.ndarray | None = None) -> np.ndarray:
