@@ -1,7 +1,12 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from reference import dqs_loop, lbs_loop
 from strategies import posed_tree
@@ -18,7 +23,7 @@ def random_weights(rng, nv, nw, k=None):
     return W / W.sum(axis=1, keepdims=True)
 
 
-@settings(max_examples=30)
+@settings(max_examples=30, deadline=None)  # the first sparse product may import and load numba's kernel
 @given(posed_tree())
 def test_lbs_matches_per_bone_loop_dense_and_sparse(skel):
     rng = np.random.default_rng(0)
@@ -172,6 +177,17 @@ def test_lbs_rejects_non_finite_weights_even_unchecked(bad):
 # --- SkinBinding: prepared once, then one product per frame ----------------------------------------
 
 
+@pytest.fixture(params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    """Sparse LBS by the compiled kernel, or by the numpy/scipy fallback (``KINLAB_NO_NUMBA=1``)."""
+    if request.param == "numba":
+        pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+        monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    else:
+        monkeypatch.setenv("KINLAB_NO_NUMBA", "1")
+    return request.param
+
+
 @st.composite
 def binding_case(draw):
     """A posed tree, a random weight column per bone (some bones without one), and weights that
@@ -197,9 +213,9 @@ def binding_case(draw):
     return skel, col, V, W
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(binding_case(), st.sampled_from([None, True, False]), st.booleans())
-def test_binding_matches_per_bone_and_per_vertex_loops(case, sparse, copy):
+def test_binding_matches_per_bone_and_per_vertex_loops(backend, case, sparse, copy):
     skel, col, V, W = case
     T = kl.forward_kinematics(skel)
     ref_lbs = lbs_loop(V, col, T, W)
@@ -207,9 +223,81 @@ def test_binding_matches_per_bone_and_per_vertex_loops(case, sparse, copy):
     for Wx in (W, sp.csr_matrix(W)):
         skin = kl.SkinBinding(V, Wx, col, sparse=sparse, check=False, copy=copy)
         assert skin.sparse == (sp.issparse(Wx) if sparse is None else sparse)
+        assert (skin._kernels is not None) == (skin.sparse and backend == "numba")
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)
         np.testing.assert_allclose(skin.dqs(T), ref_dqs, atol=1e-9)
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)  # the lazily built product, again
+
+
+def test_sparse_lbs_edge_cases(backend):
+    # Negative weights, empty rows, unsorted and duplicate CSR entries, bones without a column and
+    # columns without a bone, float32 input, more vertices than one block.
+    rng = np.random.default_rng(7)
+    skel = kl.demo_rig("character").skeleton.at(rng.uniform(-40, 40, (15, 3)))
+    col = np.full(15, -1)
+    col[rng.permutation(15)[:11]] = rng.permutation(13)[:11]  # 4 bones without a column, gaps among 13
+    col[col == col.max()] = 12  # max(weight_index) + 1 = 13 columns
+    nv = 2 * 2048 + 17
+    W = random_weights(rng, nv, 13, k=4)
+    W[rng.random(W.shape) < 0.05] = -1e-4
+    W[::97] = 0.0  # empty rows: those vertices go to the origin, as the per-bone loop says
+    V = rng.normal(size=(nv, 3))
+    T = kl.forward_kinematics(skel)
+    ref = lbs_loop(V, col, T, W)
+    csr = sp.csr_matrix(W)
+    rows = np.repeat(np.arange(nv), np.diff(csr.indptr))
+    # Every entry split in two halves, each row's entries in reverse order: duplicates must add up.
+    r2, c2 = np.r_[rows, rows][::-1], np.r_[csr.indices, csr.indices][::-1]
+    d2 = np.r_[csr.data, csr.data][::-1] / 2
+    by_row = np.argsort(r2, kind="stable")
+    messy = sp.csr_matrix((d2[by_row], c2[by_row], 2 * csr.indptr), shape=csr.shape)
+    assert not messy.has_sorted_indices
+    for Wx in (csr, messy):
+        for copy in (True, False):
+            np.testing.assert_allclose(kl.SkinBinding(V, Wx, col, check=False, copy=copy).lbs(T), ref, atol=1e-10)
+    # float32 input is computed in float64: as the loop on the float32 values, made float64.
+    V32, T32, W32 = V.astype(np.float32), T.astype(np.float32), W.astype(np.float32)
+    ref32 = lbs_loop(V32.astype(float), col, T32.astype(float), W32.astype(float))
+    for copy in (True, False):
+        skin = kl.SkinBinding(V32, sp.csr_matrix(W32), col, check=False, copy=copy)
+        np.testing.assert_allclose(skin.lbs(T32), ref32, atol=1e-10)
+    skel = kl.Skeleton(skel.parent, skel.rest_T, skel.length, col)
+    with pytest.warns(kl.KinlabWarning) as rec:
+        np.testing.assert_allclose(kl.linear_blend_skinning(V, skel, T, csr), ref, atol=1e-10)
+    messages = [str(w.message) for w in rec]
+    assert len(messages) == 2 and "is the most negative of" in messages[0], messages
+    assert "rows do not sum to 1 (row 0 sums to 0)" in messages[1]  # row 0 is empty
+    bad = csr.copy()
+    bad.data[5] = np.nan
+    for copy in (True, False):
+        with pytest.raises(kl.WeightsError, match="W: NaN or inf at index"):
+            kl.SkinBinding(V, bad, col, check=False, copy=copy).lbs(T)
+
+
+_FIRST_USE = """
+import sys, numpy as np, scipy.sparse as sp, kinlab as kl
+assert "numba" not in sys.modules  # importing kinlab compiles nothing
+skin = kl.SkinBinding(np.eye(3), sp.csr_matrix(np.eye(3)), check=False)
+T = np.eye(4)[None].repeat(3, axis=0)
+T[:, :3, 3] = [[1, 0, 0], [0, 2, 0], [0, 0, 3]]
+assert skin._kernels is not None
+np.testing.assert_allclose(skin.lbs(T), np.eye(3) + np.diag([1.0, 2, 3]))
+"""
+
+
+@pytest.mark.parametrize("cache", ["dir", "none"])
+def test_numba_kernel_compiles_on_first_use_and_caches_where_it_can(cache, tmp_path):
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("NUMBA_", "KINLAB_NO_NUMBA"))}
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(kl.__file__).parents[1]), env.get("PYTHONPATH", "")])
+    if cache == "dir":
+        env["NUMBA_CACHE_DIR"] = str(tmp_path)
+    else:  # no writable cache directory anywhere: the kernel is compiled for this process only
+        env["NUMBA_CACHE_LOCATOR_CLASSES"] = "IPythonCacheLocator"  # finds nothing outside IPython
+    out = subprocess.run([sys.executable, "-c", _FIRST_USE], env=env, capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    cached = list(tmp_path.rglob("*lbs_csr*.nbi"))
+    assert len(cached) == (cache == "dir"), cached
 
 
 def test_binding_reused_across_poses_and_independent_of_later_edits():
