@@ -2,9 +2,16 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import scipy.sparse as sp
-from _common import Section, Target, compare, fmt_time, table
+from _common import CLOCK, Section, Target, compare, fmt_time, table
 
 import kinlab as kl
 
@@ -42,6 +49,20 @@ def gemm_einsum_lbs(V, S3, W):
 
 
 KINLAB = "kinlab SkinBinding.lbs (per frame; bound once)"
+FALLBACK = "kinlab SkinBinding.lbs, numpy/scipy fallback (KINLAB_NO_NUMBA=1)"
+
+
+def fallback_binding(V, W, weight_index) -> kl.SkinBinding:
+    """A binding made as without numba: the environment switch is read when a binding is made."""
+    old = os.environ.get("KINLAB_NO_NUMBA")
+    os.environ["KINLAB_NO_NUMBA"] = "1"
+    try:
+        return kl.SkinBinding(V, W, weight_index)
+    finally:
+        if old is None:
+            del os.environ["KINLAB_NO_NUMBA"]
+        else:
+            os.environ["KINLAB_NO_NUMBA"] = old
 
 
 def run(quick: bool = False) -> Section:
@@ -79,6 +100,9 @@ def run(quick: bool = False) -> Section:
                 V, skel, T, Wx, check=False
             ),
         }
+        if skin.backend == "numba":
+            fallback = fallback_binding(V, Wx, skel.weight_index)
+            cands[FALLBACK] = lambda b=fallback: b.lbs(T)
         if dense:
             cands["numpy einsum one-liner"] = lambda: einsum_lbs(V, S3, W)
             cands["numpy W@S + einsum apply"] = lambda: gemm_einsum_lbs(V, S3, W)
@@ -129,6 +153,12 @@ def run(quick: bool = False) -> Section:
             what = "scipy CSR W@S + einsum apply"
         sec.targets.append(Target(f"{label}: {what} / kinlab binding", best / kl_t, "≥ 1.5", best / kl_t >= 1.5))
         sec.targets.append(Target(f"{label}: kinlab binding / bandwidth floor", kl_t / floor, "≤ 3", kl_t / floor <= 3))
+    if skin.backend == "numba":  # the binding of the 4-sparse W
+        sec.body.append(
+            "**First use of the numba kernel** (4-sparse W; each row a fresh process, `NUMBA_CACHE_DIR` a new "
+            f"directory for the cold row, then the same directory; {CLOCK['name']}):"
+        )
+        sec.body.append(first_use_probe(quick))
     sec.body.append(
         "**OpenBLAS settings** (dense W; each row is a fresh process, since OpenBLAS reads them when it loads; "
         "wall-clock time, because threads are the question; this machine's shell sets none of them):"
@@ -164,12 +194,6 @@ print(json.dumps({{k: v.median for k, v in res.items()}} | {{"arch": arch}}))
 
 def openblas_probe(quick: bool = False) -> str:
     """Dense LBS under OpenBLAS settings, each in a fresh process (they are read at load time)."""
-    import json
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-
     here = Path(__file__).resolve().parent
     code = _PROBE.format(
         bench=str(here), root=str(here.parent), nv=20_000 if quick else 100_000, repeats=5 if quick else 15
@@ -194,3 +218,52 @@ def openblas_probe(quick: bool = False) -> str:
             [label, r["arch"], fmt_time(r["kinlab"]), fmt_time(r["einsum"]), f"{r['einsum'] / r['kinlab']:.2f}×"]
         )
     return table(["OpenBLAS environment", "kernel", "kinlab binding, dense W", "numpy W@S + einsum", "ratio"], rows)
+
+
+_FIRST_USE = """
+import json, sys, time
+now = time.{clock}
+t0 = now()
+import kinlab as kl
+t1 = now()
+numba_at_import = "numba" in sys.modules
+sys.path.insert(0, {bench!r})
+import bench_lbs
+skel, T, V, W, W4 = bench_lbs.setup({nv})
+t2 = now()
+import numba
+t3 = now()
+skin = kl.SkinBinding(V, W4, skel.weight_index)
+t4 = now()
+skin.lbs(T)
+t5 = now()
+skin.lbs(T)
+t6 = now()
+print(json.dumps(dict(kinlab=t1 - t0, numba_at_import=numba_at_import, numba=t3 - t2, first=t5 - t4, next=t6 - t5)))
+"""
+
+
+def first_use_probe(quick: bool = False) -> str:
+    """The sparse kernel's first call in fresh processes: compiled (empty cache), then loaded from the cache."""
+    here = Path(__file__).resolve().parent
+    clock = "process_time" if "CPU" in CLOCK["name"] else "perf_counter"
+    code = _FIRST_USE.format(clock=clock, bench=str(here), nv=20_000 if quick else 100_000)
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {k: v for k, v in os.environ.items() if k != "KINLAB_NO_NUMBA"} | {"NUMBA_CACHE_DIR": cache}
+        env["PYTHONPATH"] = os.pathsep.join([str(here.parent), env.get("PYTHONPATH", "")])
+        for label in ("cold cache: compiles and writes the cache", "warm cache: loads it"):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            r = json.loads(out.stdout.strip().splitlines()[-1])
+            rows.append(
+                [
+                    label,
+                    f"{fmt_time(r['kinlab'])} ({'imports' if r['numba_at_import'] else 'without'} numba)",
+                    fmt_time(r["numba"]),
+                    fmt_time(r["first"]),
+                    fmt_time(r["next"]),
+                    fmt_time(r["first"] - r["next"]),
+                ]
+            )
+    header = ["process", "import kinlab", "import numba", "first lbs(T)", "second lbs(T)", "first − second"]
+    return table(header, rows)

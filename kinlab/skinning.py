@@ -111,7 +111,8 @@ class SkinBinding:
                   inputs while it is in use, and expect its warnings from the first product
 
     Attributes: ``vertices`` (nv, 3), ``weights`` (nv, nw), ``weight_index`` (n,), ``sparse``,
-    ``n_vertices``, ``n_bones``, ``n_weights``.
+    ``n_vertices``, ``n_bones``, ``n_weights``, ``backend`` (what runs :meth:`lbs`: ``"numba"``, a
+    compiled loop for sparse weights, or ``"numpy"``: BLAS for dense weights, scipy for sparse).
     """
 
     def __init__(
@@ -160,6 +161,10 @@ class SkinBinding:
     @property
     def n_bones(self) -> int:
         return self.weight_index.shape[0]
+
+    @property
+    def backend(self) -> str:
+        return "numpy" if self._kernels is None else "numba"
 
     @property
     def weights(self) -> np.ndarray | sp.csr_matrix:

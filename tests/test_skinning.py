@@ -223,7 +223,7 @@ def test_binding_matches_per_bone_and_per_vertex_loops(backend, case, sparse, co
     for Wx in (W, sp.csr_matrix(W)):
         skin = kl.SkinBinding(V, Wx, col, sparse=sparse, check=False, copy=copy)
         assert skin.sparse == (sp.issparse(Wx) if sparse is None else sparse)
-        assert (skin._kernels is not None) == (skin.sparse and backend == "numba")
+        assert skin.backend == ("numba" if skin.sparse and backend == "numba" else "numpy")
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)
         np.testing.assert_allclose(skin.dqs(T), ref_dqs, atol=1e-9)
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)  # the lazily built product, again
@@ -280,7 +280,7 @@ assert "numba" not in sys.modules  # importing kinlab compiles nothing
 skin = kl.SkinBinding(np.eye(3), sp.csr_matrix(np.eye(3)), check=False)
 T = np.eye(4)[None].repeat(3, axis=0)
 T[:, :3, 3] = [[1, 0, 0], [0, 2, 0], [0, 0, 3]]
-assert skin._kernels is not None
+assert skin.backend == "numba"
 np.testing.assert_allclose(skin.lbs(T), np.eye(3) + np.diag([1.0, 2, 3]))
 """
 
