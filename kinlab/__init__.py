@@ -34,7 +34,18 @@ from .ik import (
 from .kinematics import forward_kinematics, tails, tips, transformed_tips
 from .principles import bouncing_ball, follow_through, spring_follow, squash_stretch
 from .rig import Rig
-from .rigs import demo_rig, demo_rigs, read_dmat, read_mesh, read_rig, tube_mesh, write_dmat, write_mesh, write_rig
+from .rigs import (
+    DEMO_CLIP,
+    demo_rig,
+    demo_rigs,
+    read_dmat,
+    read_mesh,
+    read_rig,
+    tube_mesh,
+    write_dmat,
+    write_mesh,
+    write_rig,
+)
 from .rigs.bvh import BVHError, read_bvh, write_bvh
 from .rigs.gltf import write_gltf
 from .rigs.mocap import MocapRig, posed_transforms, root_transforms
@@ -127,7 +138,7 @@ __all__ = [
     "squash_stretch", "bouncing_ball", "spring_follow", "follow_through",
     # rigs and files
     "Rig", "read_rig", "write_rig", "read_dmat", "write_dmat", "read_mesh", "write_mesh",
-    "demo_rig", "demo_rigs", "tube_mesh",
+    "demo_rig", "demo_rigs", "tube_mesh", "DEMO_CLIP",
     # motion capture
     "read_bvh", "write_bvh", "write_gltf", "BVHError", "MocapRig", "posed_transforms", "root_transforms",
     "retarget", "leg_length", "CMU_TO_CHARACTER",

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,8 +9,7 @@ from hypothesis import strategies as st
 
 import kinlab as kl
 
-DATA = Path(__file__).parent / "data"
-CLIP = DATA / "cmu_07_01_walk.bvh"
+CLIP = kl.DEMO_CLIP
 AXES = {"X": 0, "Y": 1, "Z": 2}
 
 
@@ -235,7 +232,7 @@ def test_moving_non_root_joint_is_refused(tmp_path):
 
 
 def test_real_clip_matches_its_own_fk():
-    """A CMU motion-capture clip (see tests/data/README.md): 31 joints, CMU's channel orders."""
+    """A CMU motion-capture clip (kinlab/rigs/data/README.md): 31 joints, CMU's channel orders."""
     text = CLIP.read_text()
     rig = kl.read_bvh(CLIP)
     joints, ends, data, dt = parse_bvh(text)

@@ -19,7 +19,7 @@ import kinlab as kl
 
 pytest.importorskip("pygltflib", reason="writing glTF needs the gltf extra: pip install '.[gltf]'")
 
-CLIP = Path(__file__).parent / "data" / "cmu_07_01_walk.bvh"
+CLIP = kl.DEMO_CLIP
 VALIDATOR = Path(__file__).parent / "gltf-validator"
 COMPONENTS = {5126: np.float32, 5121: np.uint8, 5123: np.uint16, 5125: np.uint32}
 SIZES = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}

@@ -2,7 +2,7 @@
 capture (BVH) and the built-in procedural demo rigs."""
 
 from .bvh import BVHError, read_bvh, write_bvh
-from .demo import demo_rig, demo_rigs, tube_mesh
+from .demo import DEMO_CLIP, demo_rig, demo_rigs, tube_mesh
 from .files import read_dmat, read_mesh, read_rig, write_dmat, write_mesh, write_rig
 from .gltf import write_gltf
 from .mocap import MocapRig, posed_transforms, root_transforms
@@ -16,6 +16,7 @@ __all__ = [
     "read_mesh",
     "write_mesh",
     "demo_rig",
+    "DEMO_CLIP",
     "demo_rigs",
     "tube_mesh",
     "read_bvh",

@@ -1,4 +1,5 @@
-"""Built-in demo rigs, made procedurally (no downloads): a robot arm, a finger, a character.
+"""Built-in demo rigs, made procedurally (no downloads): a robot arm, a finger, a character; and
+a short real motion-capture clip, ``DEMO_CLIP``.
 
 Units are metres, y is up.  Each rig comes with a closed triangle mesh, skinning weights, joint
 limits and a keyframed (Catmull-Rom) animation, so every part of kinlab can be tried on it.
@@ -7,6 +8,7 @@ limits and a keyframed (Catmull-Rom) animation, so every part of kinlab can be t
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -16,7 +18,11 @@ from ..rig import Rig
 from ..skeleton import Skeleton, rest_transform
 from ..weights import automatic_weights
 
-__all__ = ["demo_rig", "demo_rigs", "tube_mesh"]
+__all__ = ["DEMO_CLIP", "demo_rig", "demo_rigs", "tube_mesh"]
+
+# A real motion-capture clip shipped with kinlab (read it with `read_bvh`): CMU subject 7, trial 1,
+# a walk; 31 joints, 22 frames at 30 fps.  Source and licence (free for any use): data/README.md.
+DEMO_CLIP = Path(__file__).resolve().parent / "data" / "cmu_07_01_walk.bvh"
 
 _INF = np.inf
 
