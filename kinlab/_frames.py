@@ -24,7 +24,7 @@ from .rotations import rigid_inverse
 if TYPE_CHECKING:
     from .skeleton import Skeleton
 
-__all__ = ["DEG", "BonePlan", "Chain", "Frames", "JointStructure", "Schedule", "engine", "tip_items"]
+__all__ = ["DEG", "BonePlan", "Chain", "Frames", "JointStructure", "JointTree", "Schedule", "engine", "tip_items"]
 
 DEG = np.pi / 180.0
 """Radians per degree."""
@@ -88,8 +88,7 @@ class Frames:
         if chain is None:
             if len(self._chains) >= self.CHAINS_KEPT:
                 self._chains.pop(next(iter(self._chains)))
-            joints = self.joints
-            chain = self._chains[key] = Chain(joints, bones, local, joints.free_q if free else None, scale)
+            chain = self._chains[key] = Chain(self.joints, bones, local, free, scale)
         return chain
 
 
@@ -244,9 +243,9 @@ class JointStructure:
 
     Each bone's ``R(θ) = Rx(θ3)·Rz(θ2)·Rx(θ1)`` is split into three one-axis *virtual joints*
     (θ3 nearest the parent, carrying the rest offset ``rest_T[parent]⁻¹ · rest_T[j]``, then θ2,
-    then θ1), laid out parents first.  The posed frame of virtual joint ``q`` is
-    ``F_q = F_parent(q) · (A0_q + cos θ_q · A1_q + sin θ_q · A2_q)``; the last of a bone's three
-    is the bone's frame ``T · rest_T``.  A joint's world axis is a fixed column of its own frame.
+    then θ1), laid out parents first: :attr:`tree`.  The last of a bone's three frames is the
+    bone's frame ``T · rest_T``.  :attr:`free_tree` keeps only the joints that can move (those
+    with different limits), the pinned ones folded into fixed offsets.
     """
 
     def __init__(self, frames: Frames) -> None:
@@ -260,23 +259,12 @@ class JointStructure:
         v = np.tile([0, 1, 2], n)
         self.angle_of_q = 3 * self.bone_of_q + (2 - v)  # virtual joint -> entry of the stacked pose
         self.q_of_angle = np.argsort(self.angle_of_q)
-        self.z_axis = v == 1
         first = v == 0
         vparent = np.arange(3 * n) - 1
         vparent[first] = np.where(frames.parent >= 0, 3 * frames.parent + 2, -1)
-        parts = _PARTS[self.z_axis.astype(int)]  # (3n, 3, 4, 4)
-        parts[first] = offset[self.bone_of_q[first]][:, None] @ parts[first]
-        self.A0, self.A1, self.A2 = (np.ascontiguousarray(parts[:, i]) for i in range(3))
-        schedule = Schedule(vparent, (3 * frames.depth[:, None] + np.arange(3)).ravel())
-        self.jumps = schedule.jumps
-        # Level by level, a joint's frame is its base (the parent's frame, times the rest offset
-        # for a bone's first joint) with two columns turned: j, k = 1, 2 about x and 0, 1 about z.
-        self.levels = []
-        for live, anc in schedule.levels:
-            q = np.arange(3 * n)[live]
-            j, k = (0, 1) if self.z_axis[q].all() else (1, 2)
-            off = offset[self.bone_of_q[q]] if first[q].all() else None
-            self.levels.append((live, anc, j, k, off))
+        base = np.tile(np.eye(4), (3 * n, 1, 1))
+        base[first] = offset[self.bone_of_q[first]]
+        self.tree = JointTree(vparent, v == 1, base)
         below = np.eye(n)  # below[k, j] = 1 when j is k or an ancestor of k
         for i in order.tolist():
             if parent[i] >= 0:
@@ -285,6 +273,14 @@ class JointStructure:
         # Joint limits in the same order, radians; joints with equal limits are pinned.
         self.q_lo, self.q_hi = (self.theta(lim.ravel()) for lim in frames.limits)
         self.free_q = np.flatnonzero(self.q_lo < self.q_hi)
+
+    @cached_property
+    def free_tree(self) -> tuple[JointTree, np.ndarray, np.ndarray]:
+        """The free joints' tree, and for every joint its nearest free joint and offset from it
+        (see :meth:`JointTree.fold`)."""
+        keep = np.zeros(self.q_lo.size, dtype=bool)
+        keep[self.free_q] = True
+        return self.tree.fold(keep, self.q_lo)
 
     def theta(self, a: np.ndarray) -> np.ndarray:
         """Stacked poses (..., 3n) in degrees -> virtual-joint angles (..., 3n) in radians."""
@@ -295,15 +291,71 @@ class JointStructure:
         return theta[..., self.q_of_angle] / DEG
 
 
+class JointTree:
+    """One-axis joints, parents first: ``F_q = F_parent(q) · base_q · Rot(axis_q, θ_q)``, the axis
+    x or z (``z_axis``).  A joint's world axis is that column of its own frame.
+
+    A0, A1, A2  (nq, 4, 4) with ``base_q · Rot(axis_q, θ) = A0 + cos θ · A1 + sin θ · A2``
+    jumps       pointer-jumping rounds (one pose or a few)
+    levels      one round per depth and axis: (joints, parents, the two columns the rotation
+                turns, their bases or None when all are the identity)
+    """
+
+    def __init__(self, parent: np.ndarray, z_axis: np.ndarray, base: np.ndarray) -> None:
+        self.parent, self.z_axis, self.base = parent, z_axis, base
+        parts = base[:, None] @ _PARTS[z_axis.astype(int)]  # (nq, 3, 4, 4)
+        self.A0, self.A1, self.A2 = (np.ascontiguousarray(parts[:, i]) for i in range(3))
+        depth = np.zeros(parent.size, dtype=np.int64)
+        for q, p in enumerate(parent.tolist()):  # parents come first
+            if p >= 0:
+                depth[q] = depth[p] + 1
+        self.jumps = Schedule(parent, depth).jumps
+        identity = (base == np.eye(4)).all(axis=(1, 2))
+        self.levels = []
+        for d in range(int(depth.max(initial=-1)) + 1):
+            for z in (False, True):
+                q = np.flatnonzero((depth == d) & (z_axis == z))
+                if q.size:
+                    off = None if d and identity[q].all() else base[q]
+                    anc = _index(parent[q]) if d else None
+                    self.levels.append((_index(q), anc, *((0, 1) if z else (1, 2)), off))
+
+    def fold(self, keep: np.ndarray, theta: np.ndarray) -> tuple[JointTree, np.ndarray, np.ndarray]:
+        """The tree of the joints ``keep`` (nq,) bool, the others fixed at ``theta`` (nq,) radians.
+
+        returns  the kept joints' tree (in their order), and per joint of this tree: ``near``
+                 (nq,) its nearest kept ancestor-or-self (index in the new tree, -1: none) and
+                 ``offset`` (nq, 4, 4) its frame relative to that joint's (to the world for -1)
+        """
+        theta = np.where(keep, 0.0, theta)  # (a kept joint's entry may be an infinite limit)
+        fixed = self.A0 + np.cos(theta)[:, None, None] * self.A1 + np.sin(theta)[:, None, None] * self.A2
+        index = np.cumsum(keep) - 1
+        near = np.full(keep.size, -1)
+        offset = np.empty_like(fixed)
+        parent, base = np.full(int(keep.sum()), -1), np.empty((int(keep.sum()), 4, 4))
+        eye = np.eye(4)
+        for q, p in enumerate(self.parent.tolist()):
+            up, up_offset = (-1, eye) if p < 0 else (near[p], offset[p])
+            if keep[q]:
+                i = index[q]
+                parent[i], base[i], near[q], offset[q] = up, up_offset @ self.base[q], i, eye
+            else:
+                near[q], offset[q] = up, up_offset @ fixed[q]
+        return JointTree(parent, self.z_axis[keep], base), near, offset
+
+
 class Chain:
     """A skeleton's joints and a set of end-effector items, prepared once for many fast evaluations.
 
     Works on ``theta``: the pose as virtual-joint angles in radians, ``(..., 3n)`` in the order of
-    :class:`JointStructure` (see :meth:`JointStructure.theta`).
+    :class:`JointStructure` (see :meth:`JointStructure.theta`), or with ``free`` only the free
+    joints' angles ``(..., nf)``, in the order of ``structure.free_q`` (the pinned joints sit at
+    their limit).
 
     items    (m,) bones and (m, 4) homogeneous canonical points (w = 1, e.g. tips) or
              directions (w = 0, e.g. the bone's x-axis) whose posed values are differentiated
-    col_q    virtual joints to differentiate (default all, in the stacked pose's order)
+    free     differentiate (and compose) the free joints only; default all joints, the columns
+             in the stacked pose's order
     scale    (m,) factor on each item's Jacobian rows (the solver's sqrt weights); default 1
     """
 
@@ -314,15 +366,22 @@ class Chain:
         structure: JointStructure,
         bones: np.ndarray,
         local: np.ndarray,
-        col_q: np.ndarray | None = None,
+        free: bool = False,
         scale: np.ndarray | None = None,
     ) -> None:
         st = self.structure = structure
-        col_q = st.q_of_angle if col_q is None else col_q
-        self.col_q = col_q
-        self.col_cross = 16 * col_q[:, None, None] + _CROSS[np.where(st.z_axis[col_q], 2, 0)]  # (nc, 3, 3)
-        self.col_tail = 16 * col_q[:, None, None] + np.array([3, 7, 11])  # (nc, 1, 3): frame translations
-        self.item_q = 3 * st.pos[bones] + 2
+        item_q = 3 * st.pos[bones] + 2
+        if free:
+            self.tree, near, offset = st.free_tree
+            col_q, cols = st.free_q, np.arange(st.free_q.size)
+            self.item_q, local = near[item_q], np.einsum("mij,mj->mi", offset[item_q], local)
+        else:
+            self.tree, col_q, cols, self.item_q = st.tree, st.q_of_angle, st.q_of_angle, item_q
+        self.fixed = None  # items no joint moves: which move, and the others' (constant) values
+        if (self.item_q < 0).any():
+            self.fixed = self.item_q >= 0, local[self.item_q < 0, :3]
+        self.col_cross = 16 * cols[:, None, None] + _CROSS[np.where(self.tree.z_axis[cols], 2, 0)]  # (nc, 3, 3)
+        self.col_tail = 16 * cols[:, None, None] + np.array([3, 7, 11])  # (nc, 1, 3): frame translations
         self.local = local[:, :, None]
         self.lever_w = None if (local[:, 3] == 1).all() else local[:, 3, None]
         mask = -st.below[bones][:, st.bone_of_q[col_q]].T  # (nc, m); negative: see jacobian()
@@ -331,30 +390,29 @@ class Chain:
         self.mask = mask[:, :, None]  # (nc, m, 1)
 
     def frames(self, theta: np.ndarray) -> np.ndarray:
-        """Posed frames of every virtual joint: theta (..., 3n) radians -> (..., 3n, 4, 4).
+        """Posed frames of every joint of the chain's tree: theta (..., nq) radians -> (..., nq, 4, 4).
 
         Composed by pointer jumping (log2(depth) batched matmuls) for one or a few poses, level by
         level (depth matmuls, less arithmetic) for batches.
         """
-        st = self.structure
+        tree = self.tree
         if theta.ndim > 1 and theta.shape[0] >= self.BATCH_LEVELS:
             return self._frames_by_level(theta)
-        F = st.A0 + np.cos(theta)[..., None, None] * st.A1 + np.sin(theta)[..., None, None] * st.A2
-        for live, anc in st.jumps:
+        F = tree.A0 + np.cos(theta)[..., None, None] * tree.A1 + np.sin(theta)[..., None, None] * tree.A2
+        for live, anc in tree.jumps:
             F[..., live, :, :] = F[..., anc, :, :] @ F[..., live, :, :]
         return F
 
     def _frames_by_level(self, theta: np.ndarray) -> np.ndarray:
-        """:meth:`frames` for a batch (A, 3n): one round per depth, turning two columns per joint.
+        """:meth:`frames` for a batch (A, nq): one round per depth and axis, turning two columns per joint.
 
         Worked joint-major, ``G[q, row, col, pose]`` (top 3x4 of each frame), so that every step
-        reads and writes contiguous runs of poses; pose-major (A, 3n, 4, 4) would touch one
+        reads and writes contiguous runs of poses; pose-major (A, nq, 4, 4) would touch one
         cache line per pose and entry.  One transposing copy at the end gives the usual layout.
         """
-        st = self.structure
-        c, s = np.cos(theta.T), np.sin(theta.T)  # (3n, A)
+        c, s = np.cos(theta.T), np.sin(theta.T)  # (nq, A)
         G = np.empty(theta.shape[::-1][:1] + (3, 4) + theta.shape[:1])
-        for live, anc, j, k, off in st.levels:
+        for live, anc, j, k, off in self.tree.levels:
             if anc is None:
                 base = off[..., :3, :, None]
             elif off is None:
@@ -373,10 +431,16 @@ class Chain:
 
     def points(self, F: np.ndarray) -> np.ndarray:
         """Posed items ``F_bone · local``: (..., m, 3)."""
-        return (F[..., self.item_q, :3, :] @ self.local)[..., 0]
+        if self.fixed is None:
+            return (F[..., self.item_q, :3, :] @ self.local)[..., 0]
+        moves, value = self.fixed
+        p = np.empty(F.shape[:-3] + (moves.size, 3))
+        p[..., moves, :] = (F[..., self.item_q[moves], :3, :] @ self.local[moves])[..., 0]
+        p[..., ~moves, :] = value
+        return p
 
     def jacobian(self, F: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """Transposed Jacobian per radian: (..., nc, m, 3), entry [j, i, c] = ∂p[i, c] / ∂θ[col_q[j]].
+        """Transposed Jacobian per radian: (..., nc, m, 3), entry [j, i, c] = ∂p[i, c] / ∂θ of column j.
 
         Column j turns about the world axis w (a column of its joint's frame) through the joint's
         position t, so a point moves by w × (p - t) and a direction by w × p.  With W the cross

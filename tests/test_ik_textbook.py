@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import posed_tree
+from strategies import limbed_trees, posed_tree
 
 import kinlab as kl
 
@@ -198,3 +198,26 @@ def test_joint_frames_by_level_and_by_jumps_match_recursion(skel, seed):
         want = recursive_fk(skel.parent, skel.rest_T, poses[p]) @ skel.rest_T
         np.testing.assert_allclose(by_level[p, chain.item_q], want, atol=1e-10)
         np.testing.assert_allclose(chain.frames(theta[p]), by_level[p], atol=1e-12)
+
+
+@settings(max_examples=8, deadline=None)
+@given(limbed_trees(), st.integers(0, 2**16))
+def test_chain_over_the_free_joints_matches_the_full_chain(tree, seed):
+    """Pinned joints folded into fixed offsets: the same items and Jacobian columns as the chain
+    of all joints with the pinned ones at their limit, by pointer jumping and level by level."""
+    from kinlab._frames import Chain, engine, tip_items
+
+    skel, bones = tree
+    bones = np.concatenate([bones, [0]])  # the root: often pinned, so no joint moves its tip
+    full = engine(skel).chain(bones, tip_items(skel, bones))
+    free = engine(skel).chain(bones, tip_items(skel, bones), free=True)
+    js = full.structure
+    lo, hi = np.maximum(js.q_lo, -np.pi), np.minimum(js.q_hi, np.pi)
+    theta = np.random.default_rng(seed).uniform(lo, hi, (Chain.BATCH_LEVELS, lo.size))
+    x = theta[:, js.free_q]
+    for rows in (slice(0, 1), slice(None)):  # one pose (jumps), a batch (levels)
+        F, G = full.frames(theta[rows]), free.frames(x[rows])
+        p = full.points(F)
+        np.testing.assert_allclose(free.points(G), p, atol=1e-12)
+        want = full.jacobian(F, p)[:, js.angle_of_q[js.free_q]]
+        np.testing.assert_allclose(free.jacobian(G, free.points(G)), want, atol=1e-12)

@@ -192,7 +192,8 @@ class _Problem:
 
     Tips are points (w = 1); orientations are frame axes (w = 0): e_x for a direction target,
     e_x, e_y, e_z for a rotation target.  The solver's unknowns are the free virtual-joint angles
-    (radians, see :class:`kinlab.ik.jacobian._Chain`); joints with equal limits stay pinned.
+    (radians, in the joint order of ``kinlab._frames.JointStructure``); joints with equal limits
+    stay pinned, folded into the chain's fixed offsets.
     """
 
     def __init__(self, skeleton, targets, bones, weights, orientations, orientation_weights, a0, batched):
@@ -454,7 +455,7 @@ def _evaluate(prob: _Problem, run: _Settings, x: np.ndarray, target: np.ndarray,
     """x (A, nf) -> x, frames, items (A, m, 3), weighted residuals (A, 3m), energy (A,), worst
     squared miss of a checked item (A,)."""
     chain = prob.chain
-    F = chain.frames(prob.theta(x))
+    F = chain.frames(x)
     p = chain.points(F)
     diff = p - target
     r = (diff * prob.sqrt_w[:, None] if prob.weighted else diff).reshape(len(x), -1)
