@@ -11,11 +11,12 @@ Each iteration takes the damped Gauss–Newton step inside the joint limits: joi
 pushed outwards are held, a joint the step would carry past its limit stops there and the others
 are solved again (an active set; clamping the free step instead bends it away from the descent
 direction and stalls against the limits).  A step is kept when E drops; the damping then shrinks
-by how well the linear model predicted the drop, and never exceeds E (so that close to a
-solution the steps are Gauss–Newton's, converging quadratically); after a rejected step it grows,
-ever faster.  The first attempt starts from the start pose; an attempt that stops making
-progress short of its targets (a local minimum, or a target out of reach) gives way to rounds of
-restarts, tried several at once: half near the best pose so far, half spread over the limits.
+by how well the linear model predicted the drop, capped by E where the model was exact (so that
+close to a solution the steps are Gauss–Newton's, converging quadratically) and by a multiple of
+‖r‖ otherwise; after a rejected step it grows, ever faster.  The first attempt starts from the
+start pose; an attempt that stops making progress short of its targets (a local minimum, or a
+target out of reach) gives way to rounds of restarts, tried several at once: half near the best
+pose so far, half spread over the limits.
 The best pose of a problem never reached is polished to convergence at the end.
 :func:`solve_ik_batch` runs the same on many problems at once, vectorised over the batch.
 """
@@ -45,7 +46,10 @@ _MU_MAX = 1e20  # stalled: the damping grew so large (relative) that no step low
 _MAX_TURN = 0.7  # radians: a step is scaled down so that no joint turns more than this
 _FTOL = 1e-12  # stalled: an accepted step lowered E by less than this fraction of E
 _DOWN = 0.1  # least factor on the damping after a step the model predicted well
+_GOOD = 0.75  # gain ratio from which the model counts as good (see _iterate)
+_EXACT = 0.99  # gain ratio from which the linear model counts as exact (see _iterate)
 _SLOW, _PATIENCE = 0.25, 4  # searching: give up after this many iterations in a row lowering E < 25%
+# (a rejected step counts half: the damping is still adapting)
 _PASSES = 3  # active-set passes per step
 _ROUND = 8  # restarts tried at once (vectorised)
 _RESTART_STEP = 1.0  # radians: spread of the restarts around the best pose so far
@@ -379,14 +383,14 @@ class _Rows:
     mu: np.ndarray  # (A,) LM damping, set from the first Jacobian
     nu: np.ndarray  # (A,) growth factor of the damping after a rejected step
     scale: np.ndarray  # (A,) the largest curvature at the start (-1 before the first Jacobian)
-    slow: np.ndarray  # (A,) iterations in a row that lowered E by less than _SLOW of it
+    slow: np.ndarray  # (A,) iterations in a row that lowered E by less than _SLOW of it (rejected: ½)
 
     @classmethod
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray) -> _Rows:
         target, ref = prob.target[owner], prob.x0[owner]
         A = owner.size
         point = _evaluate(prob, run, x, target, ref)
-        return cls(owner, target, ref, *point, np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A, np.int64))
+        return cls(owner, target, ref, *point, np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A))
 
     def take(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (a boolean mask)."""
@@ -522,12 +526,18 @@ def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
     accept = E2 < E
     # Nielsen's update: less damping the better the model predicted the drop, ever more after failures.
     down = np.maximum(_DOWN, 1 - (2 * np.clip(gain, 0.0, 1.0) - 1) ** 3)
-    rows.mu = np.where(accept, np.minimum(rows.mu * down, E2), rows.mu * rows.nu)  # μ <= E: quadratic near a solution
+    # After a success the damping is also capped, to converge fast near a solution: by E where the
+    # model predicted the drop almost exactly (Gauss-Newton's quadratic convergence: warm starts),
+    # else by 0.1·√(E·scale) (μ ∝ ‖r‖, still superlinear): μ <= E after every success would leave
+    # a near-singular valley (a joint at its limit, the others nearly stretched) to a crawl, each
+    # success followed by a run of rejected steps that build the damping up again.
+    cap = np.where(gain > _EXACT, E2, np.where(gain > _GOOD, 0.1 * np.sqrt(E2 * rows.scale), np.inf))
+    rows.mu = np.where(accept, np.minimum(rows.mu * down, cap), rows.mu * rows.nu)
     rows.mu = np.maximum(rows.mu, _MU_MIN * rows.scale)
     rows.nu = np.where(accept, 2.0, 2 * rows.nu)
     stalled = (accept & (E - E2 <= _FTOL * E)) | ~delta.any(axis=1) | (rows.mu > _MU_MAX * rows.scale)
     if run.patience is not None:
-        rows.slow = np.where(accept & (E - E2 > _SLOW * E), 0, rows.slow + 1)
+        rows.slow = np.where(accept & (E - E2 > _SLOW * E), 0, rows.slow + np.where(accept, 1.0, 0.5))
         stalled |= rows.slow >= run.patience
     rows.accept(trial, accept)
     return stalled
