@@ -384,13 +384,27 @@ class _Rows:
     nu: np.ndarray  # (A,) growth factor of the damping after a rejected step
     scale: np.ndarray  # (A,) the largest curvature at the start (-1 before the first Jacobian)
     slow: np.ndarray  # (A,) iterations in a row that lowered E by less than _SLOW of it (rejected: ½)
+    Jt: np.ndarray  # (A, nf, 3m) transposed Jacobian at x, per radian (kept while steps are rejected)
+    moved: np.ndarray  # (A,) rows whose Jt is out of date
 
     @classmethod
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray) -> _Rows:
         target, ref = prob.target[owner], prob.x0[owner]
         A = owner.size
         point = _evaluate(prob, run, x, target, ref)
-        return cls(owner, target, ref, *point, np.zeros(A), np.full(A, 2.0), np.full(A, -1.0), np.zeros(A))
+        Jt = np.empty((A, x.shape[1], point[3].shape[1]))
+        return cls(
+            owner,
+            target,
+            ref,
+            *point,
+            np.zeros(A),
+            np.full(A, 2.0),
+            np.full(A, -1.0),
+            np.zeros(A),
+            Jt,
+            np.ones(A, bool),
+        )
 
     def take(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (a boolean mask)."""
@@ -507,7 +521,12 @@ def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Bes
 def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
     """One LM iteration on every row: a bounded damped Gauss-Newton step, kept where it lowers E.
     Returns the rows that stalled (no feasible step lowers E, or too little)."""
-    Jt = prob.chain.jacobian(rows.F, rows.p).reshape(rows.x.shape + (-1,))  # (A, nf, 3m) per radian
+    moved = rows.moved
+    if moved.all():
+        rows.Jt = prob.chain.jacobian(rows.F, rows.p).reshape(rows.Jt.shape)
+    elif moved.any():
+        rows.Jt[moved] = prob.chain.jacobian(rows.F[moved], rows.p[moved]).reshape((-1,) + rows.Jt.shape[1:])
+    Jt = rows.Jt
     g = (Jt @ rows.r[..., None])[..., 0]
     if run.lam:
         g += run.lam * (rows.x - rows.ref)
@@ -540,6 +559,7 @@ def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray:
         rows.slow = np.where(accept & (E - E2 > _SLOW * E), 0, rows.slow + np.where(accept, 1.0, 0.5))
         stalled |= rows.slow >= run.patience
     rows.accept(trial, accept)
+    rows.moved = accept
     return stalled
 
 
