@@ -15,7 +15,6 @@ import io
 import os
 import sys
 import threading
-import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,41 +26,26 @@ from ..errors import KinlabValueError
 from ..kinematics import forward_kinematics, tails, tips
 from ..rig import Rig
 from ..skinning import dual_quaternion_skinning, lbs_matrix, stack_transforms
+from .cells import own_by_cell
+from .look import (
+    BACKGROUND,
+    BONE_COLORS,
+    COLORINGS,
+    EFFECTOR,
+    GOAL,
+    PATH,
+    SKIN,
+    SKINNING_METHODS,
+    bone_colors,
+    bone_face_colors,
+    bone_shape,
+    framing,
+    mesh_colors,
+    vertex_normals,
+    weight_colors,
+)
 
 __all__ = ["BONE_COLORS", "Scene", "bone_colors", "render_animation", "weight_colors"]
-
-# One colour per weight column (bone), reused for bone pyramids and for blended weight colours.
-BONE_COLORS = np.array(
-    [
-        [0.90, 0.33, 0.25],
-        [0.25, 0.55, 0.90],
-        [0.35, 0.75, 0.35],
-        [0.95, 0.70, 0.20],
-        [0.65, 0.40, 0.85],
-        [0.20, 0.80, 0.80],
-        [0.90, 0.45, 0.70],
-        [0.55, 0.55, 0.30],
-        [0.45, 0.30, 0.20],
-        [0.30, 0.35, 0.60],
-    ]
-)
-SKIN = (0.86, 0.80, 0.74)
-BACKGROUND = (0.97, 0.97, 0.98)
-GOAL = (0.85, 0.10, 0.10)
-EFFECTOR = (0.10, 0.10, 0.10)
-COLORINGS = ("skin", "weights", "heat")
-METHODS = ("lbs", "dqs")
-
-
-def bone_colors(n: int) -> np.ndarray:
-    """(n, 3) RGB in [0, 1]: the palette repeated, one colour per bone or weight column."""
-    return BONE_COLORS[np.arange(n) % len(BONE_COLORS)]
-
-
-def weight_colors(W: ArrayLike) -> np.ndarray:
-    """Blended bone colours ``W @ bone_colors(nw)``: (nv, nw) weights -> (nv, 3) RGB in [0, 1]."""
-    W = W.toarray() if hasattr(W, "toarray") else as_array(W, "W", (None, None))
-    return np.clip(W @ bone_colors(W.shape[1]), 0.0, 1.0)
 
 
 def _configure_offscreen() -> None:
@@ -94,29 +78,6 @@ def _pyvista() -> Any:
         return pyvista
 
 
-def _bone_shape() -> tuple[np.ndarray, np.ndarray]:
-    """The classic octahedral bone for length 1 along +x: 6 points, 8 triangles.
-
-    The four sides face +y, +z, -y, -z, so their colours show the bone's twist; +y is the side a
-    positive bend (about z) swings the tip towards.
-    """
-    w = 0.09
-    P = np.array([[0, 0, 0], [0.12, w, 0], [0.12, 0, w], [0.12, -w, 0], [0.12, 0, -w], [1, 0, 0]], float)
-    ring = [1, 2, 3, 4]
-    F = [[0, ring[(k + 1) % 4], ring[k]] for k in range(4)] + [[5, ring[k], ring[(k + 1) % 4]] for k in range(4)]
-    return P, np.array(F)
-
-
-def _bone_side_colors(base: np.ndarray) -> np.ndarray:
-    """(n, 8, 3) face colours: the bend side (+y) bright, the other sides darker shades of the base."""
-    shade = np.array([1.0, 0.75, 0.45, 0.65])  # faces between +y/+z, +z/-y, -y/-z, -z/+y
-    shade = np.concatenate([shade, shade])
-    bright = np.array([1.0, 0.95, 0.55])
-    side = base[:, None, :] * shade[None, :, None]
-    side[:, [0, 3, 4, 7]] = 0.5 * side[:, [0, 3, 4, 7]] + 0.5 * bright  # the two faces touching +y
-    return np.clip(side, 0, 1)
-
-
 def _faces_vtk(F: np.ndarray) -> np.ndarray:
     return np.column_stack([np.full(len(F), F.shape[1]), F]).ravel()
 
@@ -125,59 +86,10 @@ def _lines_vtk(pairs: np.ndarray) -> np.ndarray:
     return np.column_stack([np.full(len(pairs), 2), pairs]).ravel()
 
 
-def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Area-weighted unit vertex normals, (nv, 3), without a Python loop over faces."""
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # (nf, 3), length = 2·area
-    N = np.zeros_like(V)
-    for c in range(3):
-        N[:, c] = np.bincount(F.ravel(), weights=np.repeat(fn[:, c], 3), minlength=len(V))
-    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
-
-
 def _normal_matrix(N: np.ndarray, W: Any) -> np.ndarray:
     """``Mn[j, 3w + c] = W[j, w] · N[j, c]``: (nv, 3 nw), so ``Mn @ R`` blends normals by rotations."""
     W = W.toarray() if hasattr(W, "toarray") else np.asarray(W)
     return (W[:, :, None] * N[:, None, :]).reshape(len(N), -1)
-
-
-# What each notebook cell made on its latest run, so re-running a cell closes the old objects.
-_CELL_OWNED: dict[str, tuple[int, list[weakref.ref]]] = {}
-_current_cell: list[Any] = [None, 0]  # [cell id or None, run number]
-
-
-def _cell_hook(info: Any) -> None:
-    _current_cell[0] = getattr(info, "cell_id", None)
-    _current_cell[1] += 1
-
-
-def _install_cell_hook() -> None:
-    shell = sys.modules.get("IPython") and sys.modules["IPython"].get_ipython()
-    if shell is None or _cell_hook in shell.events.callbacks["pre_run_cell"]:
-        return
-    shell.events.register("pre_run_cell", _cell_hook)
-    if _current_cell[0] is None:  # the running cell started before the hook existed
-        _current_cell[0] = (getattr(shell, "parent_header", None) or {}).get("metadata", {}).get("cellId")
-
-
-def own_by_cell(obj: Any) -> None:
-    """Register ``obj`` (which has ``close()``) with the running notebook cell; on the cell's next
-    run, the first object it makes closes everything the previous run made.
-
-    Outside IPython (scripts, tests) nothing is registered or closed.
-    """
-    _install_cell_hook()
-    cell, run = _current_cell
-    if cell is None:
-        return
-    last_run, owned = _CELL_OWNED.get(cell, (run, []))
-    if last_run != run:
-        for ref in owned:
-            old = ref()
-            if old is not None:
-                old.close()
-        owned = []
-    owned.append(weakref.ref(obj))
-    _CELL_OWNED[cell] = (run, owned)
 
 
 class Scene:
@@ -234,93 +146,93 @@ class Scene:
         self.actors: dict[str, Any] = {}
         self.data: dict[str, Any] = {}
         self._closed = False
-        T = forward_kinematics(self.skel)
-
-        has_mesh = mesh and rig.vertices is not None and rig.faces is not None
-        if has_mesh:
-            self._M = lbs_matrix(rig.vertices, rig.weights) if rig.weights is not None else None
-            # Normals are blended by the same weights (rotation parts only) instead of being
-            # recomputed from the faces every frame: exact for rigid parts, ~10x cheaper.
-            self._rest_normals = _vertex_normals(rig.vertices, rig.faces)
-            self._N = None if self._M is None else _normal_matrix(self._rest_normals, rig.weights)
-            poly = pv.PolyData(rig.vertices.copy(), _faces_vtk(rig.faces))
-            if shading == "smooth":
-                poly.point_data["Normals"] = _vertex_normals(rig.vertices, rig.faces)
-                poly.point_data.active_normals_name = "Normals"
-            poly.point_data["rgb"] = np.tile((np.array(SKIN) * 255).astype(np.uint8), (len(rig.vertices), 1))
-            self.data["mesh"] = poly
-            self.actors["mesh"] = self.plotter.add_mesh(
-                poly,
-                scalars="rgb",
-                rgb=True,
-                smooth_shading=False,  # normals are supplied (and updated) by us
-                opacity=1.0 if opacity is None else opacity,
-                specular=0.2,
-                show_scalar_bar=False,
-            )
+        if mesh and rig.vertices is not None and rig.faces is not None:
+            self._add_mesh(pv, opacity)
         # Bones, joints, effectors and paths go on an overlay layer drawn over the mesh (an
         # "x-ray" skeleton): an opaque mesh is several times cheaper to render than a see-through one.
         first_overlay = len(self.actors)
         if skeleton:
-            P, F = _bone_shape()
-            self._bone_P = np.concatenate([P * self.skel.length[:, None, None], np.ones((n, 6, 1))], axis=-1)
-            poly = pv.PolyData(
-                np.zeros((6 * n, 3)), _faces_vtk((F[None] + 6 * np.arange(n)[:, None, None]).reshape(-1, 3))
-            )
-            col = np.where(self.skel.weight_index >= 0, self.skel.weight_index, np.arange(n))
-            poly.cell_data["rgb"] = (_bone_side_colors(bone_colors(col.max() + 1)[col]).reshape(-1, 3) * 255).astype(
-                np.uint8
-            )
-            self.data["bones"] = poly
-            self.actors["bones"] = self.plotter.add_mesh(poly, scalars="rgb", rgb=True, show_scalar_bar=False)
-            joints = pv.PolyData(np.zeros((n, 3)))
-            self.data["joints"] = joints
-            self.actors["joints"] = self.plotter.add_mesh(
-                joints, color="white", point_size=9, render_points_as_spheres=True
-            )
-        k = len(self.effectors)
-        if k:
-            pts = pv.PolyData(
-                np.zeros((2 * k, 3)), lines=_lines_vtk(np.column_stack([np.arange(k), np.arange(k, 2 * k)]))
-            )
-            self.data["goals"] = pts
-            self.actors["goal_lines"] = self.plotter.add_mesh(pts, color=GOAL, line_width=2)
-            goal_pts = pv.PolyData(np.zeros((k, 3)))
-            self.data["goal_points"] = goal_pts
-            self.actors["goal_points"] = self.plotter.add_mesh(
-                goal_pts, color=GOAL, point_size=14, render_points_as_spheres=True
-            )
-            eff_pts = pv.PolyData(np.zeros((k, 3)))
-            self.data["effectors"] = eff_pts
-            self.actors["effectors"] = self.plotter.add_mesh(
-                eff_pts, color=EFFECTOR, point_size=11, render_points_as_spheres=True
-            )
+            self._add_skeleton(pv)
+        if len(self.effectors):
+            self._add_goals(pv)
         self._paths = as_index_array(list(paths), "paths", n)
         if len(self._paths):
-            self._path_samples = 120
-            m = self._path_samples
-            strips = np.concatenate([np.r_[m, np.arange(m) + m * i] for i in range(len(self._paths))])
-            line = pv.PolyData(np.zeros((m * len(self._paths), 3)), lines=strips)
-            self.data["paths"] = line
-            self.actors["paths"] = self.plotter.add_mesh(line, color=(0.2, 0.2, 0.6), line_width=2)
-            self.data["keys"] = pv.PolyData(np.zeros((1, 3)))
-            self.actors["keys"] = self.plotter.add_mesh(
-                self.data["keys"], color=(0.2, 0.2, 0.6), point_size=8, render_points_as_spheres=True
-            )
-
+            self._add_paths(pv)
         self._overlay(list(self.actors.values())[first_overlay:])
-        self._goals = None if goals is None else as_array(goals, "goals", (k, 3))
+        self._goals = None if goals is None else as_array(goals, "goals", (len(self.effectors), 3))
         self._coloring, self._bone, self._method = "skin", 0, "lbs"
-        self.update(
-            T=T, coloring=coloring, bone=bone, method=method, animation=rig.animation if len(self._paths) else None
-        )
-        anim = rig.animation
-        if len(self._paths) and anim is not None and anim.n_keys:  # the whole animation's reach
-            self.frame(anim.sample(np.linspace(anim.start, anim.end, 24)))
+        animation = rig.animation if len(self._paths) else None
+        self.update(T=forward_kinematics(self.skel), coloring=coloring, bone=bone, method=method, animation=animation)
+        if animation is not None and animation.n_keys:  # the whole animation's reach
+            self.frame(animation.sample(np.linspace(animation.start, animation.end, 24)))
         else:
             self.frame()
         if cell_owned:
             own_by_cell(self)
+
+    def _add_mesh(self, pv: Any, opacity: float | None) -> None:
+        rig = self.rig
+        self._M = lbs_matrix(rig.vertices, rig.weights) if rig.weights is not None else None
+        # Normals are blended by the same weights (rotation parts only) instead of being
+        # recomputed from the faces every frame: exact for rigid parts, ~10x cheaper.
+        self._rest_normals = vertex_normals(rig.vertices, rig.faces)
+        self._N = None if self._M is None else _normal_matrix(self._rest_normals, rig.weights)
+        poly = pv.PolyData(rig.vertices.copy(), _faces_vtk(rig.faces))
+        if self.shading == "smooth":
+            poly.point_data["Normals"] = self._rest_normals.copy()
+            poly.point_data.active_normals_name = "Normals"
+        poly.point_data["rgb"] = np.tile((np.array(SKIN) * 255).astype(np.uint8), (len(rig.vertices), 1))
+        self.data["mesh"] = poly
+        self.actors["mesh"] = self.plotter.add_mesh(
+            poly,
+            scalars="rgb",
+            rgb=True,
+            smooth_shading=False,  # normals are supplied (and updated) by us
+            opacity=1.0 if opacity is None else opacity,
+            specular=0.2,
+            show_scalar_bar=False,
+        )
+
+    def _add_skeleton(self, pv: Any) -> None:
+        n = self.skel.n_bones
+        P, F = bone_shape()
+        self._bone_P = np.concatenate([P * self.skel.length[:, None, None], np.ones((n, 6, 1))], axis=-1)
+        poly = pv.PolyData(np.zeros((6 * n, 3)), _faces_vtk((F[None] + 6 * np.arange(n)[:, None, None]).reshape(-1, 3)))
+        poly.cell_data["rgb"] = (bone_face_colors(self.skel.weight_index).reshape(-1, 3) * 255).astype(np.uint8)
+        self.data["bones"] = poly
+        self.actors["bones"] = self.plotter.add_mesh(poly, scalars="rgb", rgb=True, show_scalar_bar=False)
+        joints = pv.PolyData(np.zeros((n, 3)))
+        self.data["joints"] = joints
+        self.actors["joints"] = self.plotter.add_mesh(
+            joints, color="white", point_size=9, render_points_as_spheres=True
+        )
+
+    def _add_goals(self, pv: Any) -> None:
+        k = len(self.effectors)
+        pts = pv.PolyData(np.zeros((2 * k, 3)), lines=_lines_vtk(np.column_stack([np.arange(k), np.arange(k, 2 * k)])))
+        self.data["goals"] = pts
+        self.actors["goal_lines"] = self.plotter.add_mesh(pts, color=GOAL, line_width=2)
+        goal_pts = pv.PolyData(np.zeros((k, 3)))
+        self.data["goal_points"] = goal_pts
+        self.actors["goal_points"] = self.plotter.add_mesh(
+            goal_pts, color=GOAL, point_size=14, render_points_as_spheres=True
+        )
+        eff_pts = pv.PolyData(np.zeros((k, 3)))
+        self.data["effectors"] = eff_pts
+        self.actors["effectors"] = self.plotter.add_mesh(
+            eff_pts, color=EFFECTOR, point_size=11, render_points_as_spheres=True
+        )
+
+    def _add_paths(self, pv: Any) -> None:
+        self._path_samples = m = 120
+        strips = np.concatenate([np.r_[m, np.arange(m) + m * i] for i in range(len(self._paths))])
+        line = pv.PolyData(np.zeros((m * len(self._paths), 3)), lines=strips)
+        self.data["paths"] = line
+        self.actors["paths"] = self.plotter.add_mesh(line, color=PATH, line_width=2)
+        self.data["keys"] = pv.PolyData(np.zeros((1, 3)))
+        self.actors["keys"] = self.plotter.add_mesh(
+            self.data["keys"], color=PATH, point_size=8, render_points_as_spheres=True
+        )
 
     # -- updates -----------------------------------------------------------------------------
 
@@ -356,8 +268,8 @@ class Scene:
             T = forward_kinematics(self.skel) if T is None else T
             coloring = self._coloring if coloring is None else coloring
         if method is not None:
-            if method not in METHODS:
-                raise KinlabValueError(f"method: expected one of {METHODS}, got {method!r}")
+            if method not in SKINNING_METHODS:
+                raise KinlabValueError(f"method: expected one of {SKINNING_METHODS}, got {method!r}")
             self._method = method
         if xzx is not None:
             self.skel.xzx = as_array(xzx, "xzx", (self.skel.n_bones, 3))
@@ -416,7 +328,7 @@ class Scene:
         poly.points = V
         if self.shading == "smooth":
             if N is None:
-                N = _vertex_normals(V, self.rig.faces)
+                N = vertex_normals(V, self.rig.faces)
             else:
                 N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
             poly.point_data["Normals"][:] = N
@@ -430,16 +342,7 @@ class Scene:
         self._coloring, self._bone = coloring, int(bone)
         if "mesh" not in self.data:
             return
-        W = self.rig.weights
-        nv = len(self.rig.vertices)
-        if coloring == "skin" or W is None:
-            rgb = np.tile(SKIN, (nv, 1))
-        elif coloring == "weights":
-            rgb = weight_colors(W)
-        else:
-            col = self.skel.weight_index[self._bone]
-            w = np.zeros(nv) if col < 0 else np.asarray(W[:, col].toarray() if hasattr(W, "toarray") else W[:, col])
-            rgb = _heat(w.ravel())
+        rgb = mesh_colors(coloring, self.rig.weights, len(self.rig.vertices), int(self.skel.weight_index[self._bone]))
         self.data["mesh"].point_data["rgb"][:] = (rgb * 255).astype(np.uint8)
         self.data["mesh"].point_data["rgb"].Modified()
 
@@ -493,9 +396,7 @@ class Scene:
         if poses is not None:
             T = forward_kinematics(self.skel, as_array(poses, "poses", (None, self.skel.n_bones, 3)))
             pts += [tips(self.skel, T=T).reshape(-1, 3), tails(self.skel, T=T).reshape(-1, 3)]
-        P = np.vstack(pts) if pts else np.zeros((1, 3))
-        center = 0.5 * (P.min(0) + P.max(0))
-        radius = max(np.linalg.norm(P - center, axis=1).max(), 1e-3)
+        center, radius = framing(np.vstack(pts) if pts else np.zeros((1, 3)))
         cam = self.plotter.camera
         w, h = self.plotter.window_size
         view_angle = 30.0
@@ -556,17 +457,6 @@ class Scene:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _heat(w: np.ndarray) -> np.ndarray:
-    """Heat-map colours for weights in [0, 1]: (nv,) -> (nv, 3), dark blue -> white -> red."""
-    stops = np.array(
-        [[0.10, 0.15, 0.45], [0.30, 0.55, 0.90], [0.95, 0.95, 0.95], [0.98, 0.60, 0.25], [0.75, 0.05, 0.05]]
-    )
-    x = np.clip(w, 0, 1) * (len(stops) - 1)
-    i = np.minimum(x.astype(int), len(stops) - 2)
-    f = (x - i)[:, None]
-    return stops[i] * (1 - f) + stops[i + 1] * f
 
 
 def render_animation(

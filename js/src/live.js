@@ -1,0 +1,817 @@
+// kinlab's live 3D view: the browser side of kinlab.notebook.live.LiveView.
+//
+// The kernel sends the rig once (rest mesh, faces, skinning influences, bone shapes) and then,
+// per pose, only the bone matrices (n x 16 float32, column-major: T[i] maps rest-space points
+// to posed ones).  The GPU skins: linear blend or dual quaternion, in the vertex shader.  A baked
+// clip (bone matrices at a frame rate) plays here at the display rate without round trips.
+//
+// The view's element carries data-kinlab-frame, bumped each time a new pose is drawn, and an
+// `el.kinlab` object that tests and benchmarks read (bone matrices as uploaded, skinned vertices
+// read back from the GPU, pixel statistics, screen positions of goals).
+
+import * as THREE from "three";
+import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
+
+// -- typed views of the binary buffers (DataView from ipywidgets) -----------------------------
+
+function typed(Type, dv) {
+  if (!dv || !dv.byteLength) return new Type(0);
+  const n = dv.byteLength / Type.BYTES_PER_ELEMENT;
+  if (dv.byteOffset % Type.BYTES_PER_ELEMENT === 0) return new Type(dv.buffer, dv.byteOffset, n);
+  return new Type(dv.buffer.slice(dv.byteOffset, dv.byteOffset + dv.byteLength));
+}
+const f32 = (dv) => typed(Float32Array, dv);
+const u8 = (dv) => typed(Uint8Array, dv);
+const u16 = (dv) => typed(Uint16Array, dv);
+const u32 = (dv) => typed(Uint32Array, dv);
+
+// -- skinning in the vertex shader ------------------------------------------------------------
+
+// GLSL for `slots` groups of four influences (attributes klI<g>: bone indices, klW<g>: weights,
+// sorted so that klI0.x is the vertex's most weighted bone: the DQS sign pivot).
+function skinningGLSL(slots) {
+  const attrs = [];
+  const lbs = [];
+  const dqs = [];
+  for (let g = 0; g < slots; g++) {
+    attrs.push(`in vec4 klI${g};`, `in vec4 klW${g};`);
+    for (const c of "xyzw") {
+      lbs.push(`M += klW${g}.${c} * klBone(int(klI${g}.${c}));`);
+      dqs.push(`klBlend(int(klI${g}.${c}), klW${g}.${c}, r0, br, bd);`);
+    }
+  }
+  return `
+uniform highp sampler2D klBones;  // 4 texels per bone: the columns of T[i]
+uniform highp sampler2D klDual;   // 2 texels per bone: real and dual unit quaternion (x, y, z, w)
+uniform int klMethod;             // 0 linear blend, 1 dual quaternion
+${attrs.join("\n")}
+mat4 klBone(int i) {
+  return mat4(texelFetch(klBones, ivec2(0, i), 0), texelFetch(klBones, ivec2(1, i), 0),
+              texelFetch(klBones, ivec2(2, i), 0), texelFetch(klBones, ivec2(3, i), 0));
+}
+void klBlend(int i, float w, vec4 r0, inout vec4 br, inout vec4 bd) {
+  vec4 r = texelFetch(klDual, ivec2(0, i), 0);
+  vec4 d = texelFetch(klDual, ivec2(1, i), 0);
+  float s = dot(r, r0) < 0.0 ? -w : w;  // antipodality: align with the pivot bone
+  br += s * r;
+  bd += s * d;
+}
+void klSkin(inout vec3 p, inout vec3 n) {
+  if (klMethod == 0) {
+    mat4 M = mat4(0.0);
+    ${lbs.join("\n    ")}
+    p = (M * vec4(p, 1.0)).xyz;
+    n = mat3(M) * n;
+  } else {
+    vec4 r0 = texelFetch(klDual, ivec2(0, int(klI0.x)), 0);
+    vec4 br = vec4(0.0), bd = vec4(0.0);
+    ${dqs.join("\n    ")}
+    float len = length(br);
+    if (len == 0.0) len = 1.0;
+    br /= len;
+    bd /= len;
+    vec3 v = br.xyz;
+    float w = br.w;
+    p = p + 2.0 * cross(v, cross(v, p) + w * p) + 2.0 * (w * bd.xyz - bd.w * v + cross(v, bd.xyz));
+    n = n + 2.0 * cross(v, cross(v, n) + w * n);
+  }
+}
+`;
+}
+
+// A lit material (three's Phong) whose vertex stage skins with klSkin.
+function skinnedMaterial(uniforms, slots, options) {
+  const material = new THREE.MeshPhongMaterial(options);
+  material.onBeforeCompile = (shader) => {
+    Object.assign(shader.uniforms, uniforms);
+    shader.vertexShader = shader.vertexShader
+      .replace("#include <skinning_pars_vertex>", skinningGLSL(slots))
+      .replace("#include <skinbase_vertex>", "vec3 klP = vec3(position);")
+      .replace("#include <skinnormal_vertex>", "klSkin(klP, objectNormal);")
+      .replace("#include <skinning_vertex>", "transformed = klP;");
+  };
+  material.customProgramCacheKey = () => `kinlab-skin-${slots}`;
+  return material;
+}
+
+// Skinned rest positions written as colours into a float target, one pixel per vertex: the
+// same klSkin as the drawn mesh, so tests compare the GPU's skinning with kinlab's.
+function readbackMaterial(uniforms, slots, width, height) {
+  return new THREE.ShaderMaterial({
+    glslVersion: THREE.GLSL3,
+    uniforms: { ...uniforms, klSize: { value: new THREE.Vector2(width, height) } },
+    vertexShader: `${skinningGLSL(slots)}
+uniform vec2 klSize;
+out vec3 klOut;
+void main() {
+  vec3 p = position, n = normal;
+  klSkin(p, n);
+  klOut = p;
+  vec2 px = vec2(float(gl_VertexID % int(klSize.x)), float(gl_VertexID / int(klSize.x))) + 0.5;
+  gl_Position = vec4(2.0 * px / klSize - 1.0, 0.0, 1.0);
+  gl_PointSize = 1.0;
+}`,
+    fragmentShader: `in vec3 klOut;
+out vec4 klColor;
+void main() { klColor = vec4(klOut, 1.0); }`,
+  });
+}
+
+function setInfluences(geometry, index, weight, k) {
+  // index, weight: (nv, k) with k a multiple of 4, interleaved per vertex
+  const nv = index.length / k;
+  for (let g = 0; g < k / 4; g++) {
+    const I = new Float32Array(4 * nv);
+    const Wt = new Float32Array(4 * nv);
+    for (let v = 0; v < nv; v++) {
+      for (let c = 0; c < 4; c++) {
+        I[4 * v + c] = index[k * v + 4 * g + c];
+        Wt[4 * v + c] = weight[k * v + 4 * g + c];
+      }
+    }
+    geometry.setAttribute(`klI${g}`, new THREE.BufferAttribute(I, 4));
+    geometry.setAttribute(`klW${g}`, new THREE.BufferAttribute(Wt, 4));
+  }
+}
+
+// Unit dual quaternions (x, y, z, w) of rigid 4x4 column-major matrices, 8 floats per bone.
+function dualQuaternions(M, out) {
+  const m = new THREE.Matrix4();
+  const q = new THREE.Quaternion();
+  for (let i = 0; i < M.length / 16; i++) {
+    m.fromArray(M, 16 * i);
+    q.setFromRotationMatrix(m);
+    const [tx, ty, tz] = [M[16 * i + 12], M[16 * i + 13], M[16 * i + 14]];
+    const o = 8 * i;
+    out[o] = q.x;
+    out[o + 1] = q.y;
+    out[o + 2] = q.z;
+    out[o + 3] = q.w;
+    // dual part: 1/2 (t, 0) * q
+    out[o + 4] = 0.5 * (tx * q.w + ty * q.z - tz * q.y);
+    out[o + 5] = 0.5 * (-tx * q.z + ty * q.w + tz * q.x);
+    out[o + 6] = 0.5 * (tx * q.y - ty * q.x + tz * q.w);
+    out[o + 7] = -0.5 * (tx * q.x + ty * q.y + tz * q.z);
+  }
+}
+
+const rgb = (c) => new THREE.Color(c[0], c[1], c[2]);
+
+class View {
+  constructor(model, el) {
+    this.model = model;
+    this.el = el;
+    this.frame = 0;
+    this.latencies = { drag: [] };
+    this.dragSent = new Map();
+    this.dragSeq = 0;
+    this.dragging = null;
+    this.play = { frames: 0, started: 0, lastSync: 0, t0: 0, time0: 0 };
+    this.disposers = [];
+    el.classList.add("kinlab-live");
+    el.dataset.kinlabFrame = "0";
+    el.style.width = "100%";
+
+    this.box = document.createElement("div");
+    this.box.style.cssText = "position:relative;width:100%;line-height:0;";
+    this.canvas = document.createElement("canvas");
+    this.canvas.style.cssText = "width:100%;display:block;border:1px solid #ddd;box-sizing:border-box;touch-action:none;";
+    this.box.appendChild(this.canvas);
+    el.appendChild(this.box);
+
+    const gl = this.canvas.getContext("webgl2", { antialias: true, preserveDrawingBuffer: false });
+    if (!gl) {
+      this.box.textContent = "WebGL 2 is not available in this browser: kinlab falls back to pictures.";
+      model.set("webgl", false);
+      model.save_changes();
+      this.renderer = null;
+      return;
+    }
+    this.renderer = new THREE.WebGLRenderer({ canvas: this.canvas, context: gl, antialias: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.autoClear = false;
+    this.build();
+    this.controls();
+    this.listen();
+    this.resize();
+    this.resetCamera();
+    el.kinlab = this.api();
+  }
+
+  // -- scene ----------------------------------------------------------------------------------
+
+  build() {
+    const model = this.model;
+    const style = model.get("look");
+    this.main = new THREE.Scene();
+    this.main.background = rgb(style.background);
+    this.overlay = new THREE.Scene();
+    for (const scene of [this.main, this.overlay]) {
+      scene.add(new THREE.HemisphereLight(0xffffff, 0x888888, 1.4));
+      const light = new THREE.DirectionalLight(0xffffff, 1.6);
+      scene.add(light, light.target);
+      scene.userData.light = light;
+    }
+    this.camera = new THREE.PerspectiveCamera(30, 4 / 3, 0.01, 100);
+    this.uniforms = {
+      klBones: { value: null },
+      klDual: { value: null },
+      klMethod: { value: 0 },
+    };
+    this.setBoneCount(model.get("skeleton").n_bones || 0);
+    this.buildMesh();
+    this.buildSkeleton();
+    this.buildMarkers();
+    this.setMatrices(f32(model.get("matrices")));
+    this.setGoals();
+    this.setPaths();
+    this.setColors();
+    this.uniforms.klMethod.value = model.get("method") === "dqs" ? 1 : 0;
+  }
+
+  setBoneCount(n) {
+    // one row per bone, and row n the identity (what a mesh without weights follows)
+    this.n = n;
+    this.boneData = new Float32Array(16 * (n + 1));
+    this.boneData.set([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], 16 * n);
+    this.dualData = new Float32Array(8 * (n + 1));
+    this.dualData[8 * n + 3] = 1;
+    for (const [name, data, w] of [["klBones", this.boneData, 4], ["klDual", this.dualData, 2]]) {
+      const tex = new THREE.DataTexture(data, w, n + 1, THREE.RGBAFormat, THREE.FloatType);
+      tex.minFilter = tex.magFilter = THREE.NearestFilter;
+      tex.needsUpdate = true;
+      this.uniforms[name].value = tex;
+    }
+  }
+
+  buildMesh() {
+    const mesh = this.model.get("mesh");
+    this.mesh = null;
+    if (!mesh || !mesh.positions) return;
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute("position", new THREE.BufferAttribute(f32(mesh.positions), 3));
+    geometry.setAttribute("normal", new THREE.BufferAttribute(f32(mesh.normals), 3));
+    geometry.setIndex(new THREE.BufferAttribute(u32(mesh.faces), 1));
+    const nv = geometry.attributes.position.count;
+    geometry.setAttribute("color", new THREE.BufferAttribute(new Uint8Array(3 * nv).fill(220), 3, true));
+    setInfluences(geometry, u16(mesh.influence_bones), f32(mesh.influence_weights), mesh.influences);
+    const material = skinnedMaterial(this.uniforms, mesh.influences / 4, {
+      vertexColors: true,
+      flatShading: mesh.shading === "flat",
+      shininess: 20,
+      specular: 0x333333,
+      side: THREE.DoubleSide,
+      transparent: mesh.opacity < 1,
+      opacity: mesh.opacity,
+    });
+    this.mesh = new THREE.Mesh(geometry, material);
+    this.mesh.frustumCulled = false; // the rest-pose bounds say nothing about the posed mesh
+    this.main.add(this.mesh);
+    this.slots = mesh.influences / 4;
+  }
+
+  buildSkeleton() {
+    const skel = this.model.get("skeleton");
+    this.restTails = f32(skel.rest_tails);
+    this.restTips = f32(skel.rest_tips);
+    this.bones = null;
+    if (!skel.bone_positions) return;
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute("position", new THREE.BufferAttribute(f32(skel.bone_positions), 3));
+    geometry.setAttribute("color", new THREE.BufferAttribute(u8(skel.bone_colors), 3, true));
+    const owner = u16(skel.bone_of_vertex);
+    const I = new Float32Array(4 * owner.length);
+    const Wt = new Float32Array(4 * owner.length);
+    owner.forEach((b, v) => {
+      I[4 * v] = b;
+      Wt[4 * v] = 1;
+    });
+    geometry.setAttribute("klI0", new THREE.BufferAttribute(I, 4));
+    geometry.setAttribute("klW0", new THREE.BufferAttribute(Wt, 4));
+    geometry.computeVertexNormals();
+    const uniforms = { ...this.uniforms, klMethod: { value: 0 } }; // bones are rigid: always LBS
+    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, 1, { vertexColors: true, flatShading: true }));
+    this.bones.frustumCulled = false;
+    this.overlay.add(this.bones);
+  }
+
+  spheres(count, radius, color) {
+    const mesh = new THREE.InstancedMesh(
+      new THREE.SphereGeometry(radius, 16, 10),
+      new THREE.MeshPhongMaterial({ color: rgb(color) }),
+      Math.max(count, 1),
+    );
+    mesh.count = count;
+    mesh.frustumCulled = false;
+    this.overlay.add(mesh);
+    return mesh;
+  }
+
+  buildMarkers() {
+    const style = this.model.get("look");
+    const r = style.radius;
+    const skel = this.model.get("skeleton");
+    this.joints = skel.bone_positions ? this.spheres(this.n, 0.018 * r, [1, 1, 1]) : null;
+    this.effectorBones = this.model.get("effectors");
+    const k = this.effectorBones.length;
+    this.effectors = this.spheres(k, 0.022 * r, style.effector);
+    this.goalSpheres = this.spheres(k, 0.032 * r, style.goal);
+    const lines = new THREE.BufferGeometry();
+    lines.setAttribute("position", new THREE.BufferAttribute(new Float32Array(6 * Math.max(k, 1)), 3));
+    this.goalLines = new THREE.LineSegments(lines, new THREE.LineBasicMaterial({ color: rgb(style.goal) }));
+    this.goalLines.frustumCulled = false;
+    this.overlay.add(this.goalLines);
+    this.pathLines = null;
+    this.keySpheres = null;
+  }
+
+  // -- state from the kernel ------------------------------------------------------------------
+
+  setMatrices(M) {
+    if (M.length !== 16 * this.n) return;
+    this.boneData.set(M);
+    dualQuaternions(M, this.dualData); // the identity row n is left alone: M has n matrices
+    this.uniforms.klBones.value.needsUpdate = true;
+    this.uniforms.klDual.value.needsUpdate = true;
+    this.posedTips = this.transform(this.restTips);
+    this.posedTails = this.transform(this.restTails);
+    const m = new THREE.Matrix4();
+    if (this.joints) {
+      for (let i = 0; i < this.n; i++) {
+        this.joints.setMatrixAt(i, m.makeTranslation(...this.posedTails.slice(3 * i, 3 * i + 3)));
+      }
+      this.joints.instanceMatrix.needsUpdate = true;
+    }
+    this.effectorBones.forEach((b, j) => {
+      this.effectors.setMatrixAt(j, m.makeTranslation(...this.posedTips.slice(3 * b, 3 * b + 3)));
+    });
+    this.effectors.instanceMatrix.needsUpdate = true;
+    this.updateGoalLines();
+    this.poseDirty = true;
+    this.requestRender();
+  }
+
+  transform(P) {
+    // P: (n, 3) rest-space points, one per bone -> posed by that bone's matrix
+    const out = new Float32Array(P.length);
+    const B = this.boneData;
+    for (let i = 0; i < P.length / 3; i++) {
+      const [x, y, z] = [P[3 * i], P[3 * i + 1], P[3 * i + 2]];
+      for (let r = 0; r < 3; r++) {
+        out[3 * i + r] = B[16 * i + r] * x + B[16 * i + 4 + r] * y + B[16 * i + 8 + r] * z + B[16 * i + 12 + r];
+      }
+    }
+    return out;
+  }
+
+  setGoals() {
+    const G = f32(this.model.get("goals"));
+    const k = this.effectorBones.length;
+    const shown = G.length === 3 * k && k > 0;
+    this.goalSpheres.visible = this.goalLines.visible = shown;
+    if (!shown) return this.requestRender();
+    const local = this.goals;
+    this.goals = Float32Array.from(G);
+    if (this.dragging && local) {
+      // the goal under the pointer stays where the pointer put it
+      const j = this.dragging.k;
+      this.goals.set(local.slice(3 * j, 3 * j + 3), 3 * j);
+    }
+    this.placeGoals();
+  }
+
+  placeGoals() {
+    const m = new THREE.Matrix4();
+    for (let j = 0; j < this.goals.length / 3; j++) {
+      this.goalSpheres.setMatrixAt(j, m.makeTranslation(...this.goals.slice(3 * j, 3 * j + 3)));
+    }
+    this.goalSpheres.instanceMatrix.needsUpdate = true;
+    this.updateGoalLines();
+    this.requestRender();
+  }
+
+  updateGoalLines() {
+    if (!this.goals || !this.posedTips) return;
+    const pos = this.goalLines.geometry.attributes.position;
+    this.effectorBones.forEach((b, j) => {
+      pos.array.set(this.posedTips.slice(3 * b, 3 * b + 3), 6 * j);
+      pos.array.set(this.goals.slice(3 * j, 3 * j + 3), 6 * j + 3);
+    });
+    pos.needsUpdate = true;
+  }
+
+  setPaths() {
+    const paths = this.model.get("paths");
+    for (const obj of [this.pathLines, this.keySpheres]) {
+      if (obj) {
+        this.overlay.remove(obj);
+        obj.geometry.dispose();
+      }
+    }
+    this.pathLines = this.keySpheres = null;
+    if (!paths || !paths.points) return this.requestRender();
+    const P = f32(paths.points);
+    const m = paths.samples;
+    const seg = [];
+    for (let s = 0; s < P.length / 3 / m; s++) {
+      for (let i = 0; i < m - 1; i++) {
+        const a = 3 * (s * m + i);
+        seg.push(P[a], P[a + 1], P[a + 2], P[a + 3], P[a + 4], P[a + 5]);
+      }
+    }
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute("position", new THREE.BufferAttribute(new Float32Array(seg), 3));
+    const color = rgb(this.model.get("look").path);
+    this.pathLines = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ color }));
+    this.overlay.add(this.pathLines);
+    const K = f32(paths.keys);
+    this.keySpheres = this.spheres(K.length / 3, 0.014 * this.model.get("look").radius, this.model.get("look").path);
+    const mm = new THREE.Matrix4();
+    for (let i = 0; i < K.length / 3; i++) this.keySpheres.setMatrixAt(i, mm.makeTranslation(K[3 * i], K[3 * i + 1], K[3 * i + 2]));
+    this.keySpheres.instanceMatrix.needsUpdate = true;
+    this.requestRender();
+  }
+
+  setColors() {
+    if (!this.mesh) return;
+    const C = u8(this.model.get("colors"));
+    const attr = this.mesh.geometry.attributes.color;
+    if (C.length !== attr.array.length) return;
+    attr.array.set(C);
+    attr.needsUpdate = true;
+    this.requestRender();
+  }
+
+  // -- baked clip -----------------------------------------------------------------------------
+
+  clipFrame(t) {
+    const clip = this.model.get("clip");
+    if (!clip || !clip.n_frames) return null;
+    const i = Math.min(clip.n_frames - 1, Math.max(0, Math.round((t - clip.start) * clip.fps)));
+    return i;
+  }
+
+  showClipAt(t) {
+    const clip = this.model.get("clip");
+    const i = this.clipFrame(t);
+    if (i === null) return;
+    if (!this.clipData || this.clipData.source !== clip.matrices) {
+      this.clipData = { source: clip.matrices, M: f32(clip.matrices) };
+    }
+    const size = 16 * this.n;
+    this.setMatrices(this.clipData.M.subarray(size * i, size * (i + 1)));
+    this.setCaption(clip.captions ? clip.captions[i] : "");
+  }
+
+  setCaption(text) {
+    if (!this.caption) {
+      this.caption = document.createElement("div");
+      this.caption.className = "kinlab-caption";
+      this.caption.style.cssText =
+        "position:absolute;left:8px;bottom:8px;font:12px sans-serif;line-height:1.2;color:#333;" +
+        "background:rgba(255,255,255,.7);padding:2px 4px;pointer-events:none;";
+      this.box.appendChild(this.caption);
+    }
+    this.caption.textContent = text || "";
+    this.caption.style.display = text ? "" : "none";
+  }
+
+  startPlaying() {
+    const clip = this.model.get("clip");
+    if (!clip || !clip.n_frames) return;
+    const now = performance.now();
+    const end = clip.start + (clip.n_frames - 1) / clip.fps;
+    let time = this.model.get("time");
+    if (time >= end - 1e-9) time = clip.start;
+    Object.assign(this.play, { t0: now, time0: time, frames: 0, started: now, lastSync: now, last: -1 });
+    const step = (now) => {
+      if (!this.model.get("playing") || !this.renderer) return;
+      const clip = this.model.get("clip");
+      const end = clip.start + (clip.n_frames - 1) / clip.fps;
+      let t = this.play.time0 + (now - this.play.t0) / 1000;
+      let done = false;
+      if (t > end) {
+        if (this.model.get("loop") && end > clip.start) {
+          t = clip.start + ((t - clip.start) % (end - clip.start));
+        } else {
+          t = end;
+          done = true;
+        }
+      }
+      this.playTime = t;
+      const i = this.clipFrame(t);
+      if (i !== this.play.last) {
+        this.play.last = i;
+        this.play.frames += 1;
+        this.showClipAt(t);
+      }
+      // the kernel (and a time slider linked in the browser) hear of the time now and then
+      if (done || now - this.play.lastSync > 125) {
+        this.play.lastSync = now;
+        this.ownTime = true;
+        this.model.set("time", t);
+        if (done) this.model.set("playing", false);
+        this.model.save_changes();
+        this.ownTime = false;
+      }
+      if (!done) this.playHandle = requestAnimationFrame(step);
+    };
+    this.playHandle = requestAnimationFrame(step);
+  }
+
+  // -- camera, mouse --------------------------------------------------------------------------
+
+  controls() {
+    this.orbit = new OrbitControls(this.camera, this.canvas);
+    this.orbit.enableDamping = false;
+    this.orbit.addEventListener("change", () => this.requestRender());
+    const reset = document.createElement("button");
+    reset.textContent = "⟲";
+    reset.title = "reset the view";
+    reset.className = "kinlab-reset";
+    reset.style.cssText =
+      "position:absolute;top:6px;right:6px;line-height:1;font-size:16px;padding:2px 6px;cursor:pointer;" +
+      "background:rgba(255,255,255,.8);border:1px solid #bbb;border-radius:3px;";
+    reset.addEventListener("click", () => this.resetCamera());
+    this.box.appendChild(reset);
+  }
+
+  resetCamera() {
+    const frame = this.model.get("camera");
+    const center = new THREE.Vector3(...frame.center);
+    const radius = Math.max(frame.radius, 1e-3);
+    const fov = 30;
+    const half = Math.atan(Math.tan(THREE.MathUtils.degToRad(fov / 2)) * Math.min(1, this.aspect || 4 / 3));
+    const dir = new THREE.Vector3(0.55, 0.35, 1).normalize();
+    this.camera.fov = fov;
+    this.camera.position.copy(center).addScaledVector(dir, (1.1 * radius) / Math.sin(half));
+    this.camera.up.set(0, 1, 0);
+    this.camera.near = radius * 0.01;
+    this.camera.far = radius * 100;
+    this.camera.updateProjectionMatrix();
+    if (this.orbit) {
+      this.orbit.target.copy(center);
+      this.orbit.update();
+    }
+    this.camera.lookAt(center);
+    this.requestRender();
+  }
+
+  pointer(e) {
+    const r = this.canvas.getBoundingClientRect();
+    return new THREE.Vector2(((e.clientX - r.left) / r.width) * 2 - 1, -((e.clientY - r.top) / r.height) * 2 + 1);
+  }
+
+  screenOf(p) {
+    const r = this.canvas.getBoundingClientRect();
+    const v = new THREE.Vector3(...p).project(this.camera);
+    return { x: r.left + ((v.x + 1) / 2) * r.width, y: r.top + ((1 - v.y) / 2) * r.height };
+  }
+
+  pickGoal(e) {
+    if (!this.model.get("draggable") || !this.goals || !this.goalSpheres.visible) return null;
+    let best = null;
+    let bestD = 14; // pixels
+    for (let j = 0; j < this.goals.length / 3; j++) {
+      const s = this.screenOf(this.goals.slice(3 * j, 3 * j + 3));
+      const d = Math.hypot(s.x - e.clientX, s.y - e.clientY);
+      if (d < bestD) [best, bestD] = [j, d];
+    }
+    return best;
+  }
+
+  listen() {
+    const box = this.box;
+    const on = (target, type, fn, opts) => {
+      target.addEventListener(type, fn, opts);
+      this.disposers.push(() => target.removeEventListener(type, fn, opts));
+    };
+    on(box, "pointerdown", (e) => {
+      const k = this.pickGoal(e);
+      if (k === null) return;
+      e.stopPropagation();
+      e.preventDefault();
+      const p = new THREE.Vector3(...this.goals.slice(3 * k, 3 * k + 3));
+      const normal = this.camera.getWorldDirection(new THREE.Vector3());
+      this.dragging = { k, plane: new THREE.Plane().setFromNormalAndCoplanarPoint(normal, p), id: e.pointerId };
+      box.setPointerCapture(e.pointerId);
+    }, { capture: true });
+    on(box, "pointermove", (e) => {
+      if (!this.dragging) return;
+      e.stopPropagation();
+      const ray = new THREE.Raycaster();
+      ray.setFromCamera(this.pointer(e), this.camera);
+      const hit = ray.ray.intersectPlane(this.dragging.plane, new THREE.Vector3());
+      if (!hit) return;
+      this.goals.set([hit.x, hit.y, hit.z], 3 * this.dragging.k);
+      this.placeGoals();
+      this.sendDrag(false, e.timeStamp);
+    }, { capture: true });
+    const up = (e) => {
+      if (!this.dragging) return;
+      e.stopPropagation();
+      this.sendDrag(true, e.timeStamp);
+      box.releasePointerCapture(this.dragging.id);
+      this.dragging = null;
+    };
+    on(box, "pointerup", up, { capture: true });
+    on(box, "pointercancel", up, { capture: true });
+
+    const m = this.model;
+    const handlers = {
+      "change:matrices": () => {
+        if (m.get("source") === "pose") this.setMatrices(f32(m.get("matrices")));
+      },
+      "change:goals": () => this.setGoals(),
+      "change:colors": () => this.setColors(),
+      "change:paths": () => this.setPaths(),
+      "change:method": () => {
+        this.uniforms.klMethod.value = m.get("method") === "dqs" ? 1 : 0;
+        this.poseDirty = true;
+        this.requestRender();
+      },
+      "change:camera": () => this.resetCamera(),
+      "change:clip": () => {
+        if (m.get("source") === "clip") this.showClipAt(this.playTime ?? m.get("time"));
+      },
+      "change:source": () => {
+        if (m.get("source") === "clip") this.showClipAt(m.get("time"));
+        else {
+          this.setCaption("");
+          this.setMatrices(f32(m.get("matrices")));
+        }
+      },
+      "change:time": () => {
+        if (this.ownTime) return;
+        if (m.get("playing")) Object.assign(this.play, { t0: performance.now(), time0: m.get("time") });
+        this.playTime = m.get("time");
+        if (m.get("source") === "clip") this.showClipAt(m.get("time"));
+      },
+      "change:playing": () => {
+        if (m.get("playing")) this.startPlaying();
+        else cancelAnimationFrame(this.playHandle);
+      },
+      "change:solved": () => {
+        this.pendingSolved = m.get("solved");
+      },
+    };
+    for (const [event, fn] of Object.entries(handlers)) {
+      m.on(event, fn);
+      this.disposers.push(() => m.off(event, fn));
+    }
+    this.resizer = new ResizeObserver(() => this.resize());
+    this.resizer.observe(this.el);
+    if (m.get("playing")) this.startPlaying();
+    else if (m.get("source") === "clip") this.showClipAt(m.get("time"));
+  }
+
+  sendDrag(done, stamp) {
+    const seq = ++this.dragSeq;
+    this.dragSent.set(seq, stamp);
+    const p = this.goals.slice(3 * this.dragging.k, 3 * this.dragging.k + 3);
+    this.model.set("drag", { goal: this.dragging.k, position: Array.from(p), seq, done });
+    this.model.save_changes();
+  }
+
+  resize() {
+    if (!this.renderer) return;
+    const [w, h] = this.model.get("size");
+    const width = Math.max(Math.min(this.el.clientWidth || w, w), 50);
+    const height = Math.round((width * h) / w);
+    this.aspect = w / h;
+    this.box.style.maxWidth = `${w}px`;
+    this.renderer.setSize(width, height, false);
+    this.canvas.style.height = `${height}px`;
+    this.camera.aspect = this.aspect;
+    this.camera.updateProjectionMatrix();
+    this.requestRender();
+  }
+
+  requestRender() {
+    if (this.scheduled || !this.renderer) return;
+    this.scheduled = requestAnimationFrame(() => {
+      this.scheduled = 0;
+      this.draw();
+    });
+  }
+
+  draw() {
+    const now = performance.now();
+    for (const scene of [this.main, this.overlay]) {
+      const light = scene.userData.light;
+      light.position.copy(this.camera.position);
+      light.target.position.copy(this.orbit.target);
+    }
+    const r = this.renderer;
+    r.clear();
+    r.render(this.main, this.camera);
+    r.clearDepth(); // bones, joints and goals show through the mesh ("x-ray")
+    r.render(this.overlay, this.camera);
+    if (this.poseDirty) {
+      this.poseDirty = false;
+      this.frame += 1;
+      this.el.dataset.kinlabFrame = String(this.frame);
+      this.el.dataset.kinlabPose = String(this.model.get("pose_id"));
+      if (this.pendingSolved !== undefined) {
+        const sent = this.dragSent.get(this.pendingSolved);
+        if (sent !== undefined) this.latencies.drag.push(now - sent);
+        for (const seq of this.dragSent.keys()) if (seq <= this.pendingSolved) this.dragSent.delete(seq);
+        this.pendingSolved = undefined;
+      }
+    }
+  }
+
+  // -- what tests and benchmarks read -----------------------------------------------------------
+
+  api() {
+    return {
+      frame: () => this.frame,
+      boneMatrices: () => Array.from(this.boneData.subarray(0, 16 * this.n)),
+      method: () => this.uniforms.klMethod.value,
+      camera: () => this.camera.position.toArray(),
+      latencies: () => this.latencies,
+      playStats: () => ({ ...this.play, now: performance.now() }),
+      goalScreen: (k) => this.screenOf(this.goals.slice(3 * k, 3 * k + 3)),
+      goals: () => Array.from(this.goals || []),
+      effectorTips: () => this.effectorBones.map((b) => Array.from(this.posedTips.slice(3 * b, 3 * b + 3))),
+      pixelStats: () => this.pixelStats(),
+      skinnedPositions: () => this.skinnedPositions(),
+    };
+  }
+
+  pixelStats() {
+    this.draw(); // read in the same task as the draw: the drawing buffer is still there
+    const gl = this.renderer.getContext();
+    const w = gl.drawingBufferWidth;
+    const h = gl.drawingBufferHeight;
+    const px = new Uint8Array(4 * w * h);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, px);
+    let sum = 0;
+    let sq = 0;
+    let hash = 0;
+    for (let i = 0; i < px.length; i += 4) {
+      const v = px[i] + px[i + 1] + px[i + 2];
+      sum += v;
+      sq += v * v;
+      hash = (hash * 31 + v) | 0;
+    }
+    const n = px.length / 4;
+    const mean = sum / n;
+    return { w, h, std: Math.sqrt(Math.max(sq / n - mean * mean, 0)), hash };
+  }
+
+  skinnedPositions() {
+    if (!this.mesh) return [];
+    const geometry = new THREE.BufferGeometry(); // the mesh's attributes without its faces: one point per vertex
+    for (const [name, attr] of Object.entries(this.mesh.geometry.attributes)) geometry.setAttribute(name, attr);
+    const nv = geometry.attributes.position.count;
+    const width = 256;
+    const height = Math.ceil(nv / width);
+    const target = new THREE.WebGLRenderTarget(width, height, { type: THREE.FloatType, depthBuffer: false });
+    const points = new THREE.Points(geometry, readbackMaterial(this.uniforms, this.slots, width, height));
+    const scene = new THREE.Scene();
+    scene.add(points);
+    points.frustumCulled = false;
+    const cam = new THREE.OrthographicCamera();
+    this.renderer.setRenderTarget(target);
+    this.renderer.setClearColor(0x000000, 0);
+    this.renderer.clear();
+    this.renderer.render(scene, cam);
+    const out = new Float32Array(4 * width * height);
+    this.renderer.readRenderTargetPixels(target, 0, 0, width, height, out);
+    this.renderer.setRenderTarget(null);
+    target.dispose();
+    points.material.dispose();
+    const P = [];
+    for (let v = 0; v < nv; v++) P.push([out[4 * v], out[4 * v + 1], out[4 * v + 2]]);
+    return P;
+  }
+
+  dispose() {
+    cancelAnimationFrame(this.scheduled);
+    cancelAnimationFrame(this.playHandle);
+    for (const fn of this.disposers) fn();
+    if (this.resizer) this.resizer.disconnect();
+    if (this.renderer) {
+      this.orbit.dispose();
+      for (const scene of [this.main, this.overlay]) {
+        scene.traverse((obj) => {
+          if (obj.geometry) obj.geometry.dispose();
+          if (obj.material) obj.material.dispose();
+        });
+      }
+      for (const u of ["klBones", "klDual"]) this.uniforms[u].value.dispose();
+      this.renderer.dispose();
+      this.renderer.forceContextLoss(); // browsers cap live WebGL contexts per page
+      this.renderer = null;
+    }
+    delete this.el.kinlab;
+  }
+}
+
+export function render({ model, el }) {
+  const view = new View(model, el);
+  return () => view.dispose();
+}
+
+export default { render };

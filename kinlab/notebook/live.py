@@ -1,0 +1,363 @@
+"""A live 3D view of a rig that draws in the browser (three.js, WebGL 2) as an anywidget.
+
+The rest mesh, its faces and skinning influences go to the browser once; each pose sends only
+the bone matrices, ``(n, 16)`` float32 column-major (``T[i]`` from :func:`forward_kinematics`,
+which maps rest-space points to posed ones), and the GPU skins (linear blend or dual quaternion).
+A baked clip (bone matrices at a frame rate) plays in the browser at the display rate.  Goals
+can be dragged with the mouse; the drags come back as :attr:`LiveView.drag`.
+
+three.js is bundled with the package (``static/live.js``, built from ``js/`` in the repository);
+nothing is fetched from the network.  The bundle travels once per kernel, in one shared runtime
+widget; each view carries only a small loader, so a notebook saved with its widget state does not
+grow by the bundle per view.  No pyvista or VTK is imported here.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import anywidget
+import ipywidgets
+import numpy as np
+import traitlets as t
+from numpy.typing import ArrayLike
+
+from .._validate import as_array, as_index_array
+from ..animation import Animation
+from ..errors import KinlabValueError
+from ..kinematics import forward_kinematics, tails, tips
+from ..rig import Rig
+from .look import (
+    BACKGROUND,
+    COLORINGS,
+    EFFECTOR,
+    GOAL,
+    PATH,
+    SKINNING_METHODS,
+    bone_face_colors,
+    bone_shape,
+    framing,
+    mesh_colors,
+    vertex_normals,
+)
+
+__all__ = ["MAX_INFLUENCES", "LiveView", "column_major", "skin_influences"]
+
+STATIC = Path(__file__).parent / "static"
+MAX_INFLUENCES = 24  # bones per vertex the shader blends (six groups of four attributes)
+PATH_SAMPLES = 120
+
+
+class _Runtime(ipywidgets.Widget):
+    """A model-only widget holding the three.js bundle; one per kernel, shared by every view."""
+
+    code = t.Unicode().tag(sync=True)
+
+
+_RUNTIME: list[_Runtime] = []
+_RUNTIME_LOCK = threading.Lock()
+
+
+def _runtime() -> _Runtime:
+    with _RUNTIME_LOCK:
+        if not _RUNTIME or _RUNTIME[0].comm is None:  # closed (ipywidgets.Widget.close_all): a new one
+            _RUNTIME[:] = [_Runtime(code=(STATIC / "live.js").read_text(encoding="utf-8"))]
+        return _RUNTIME[0]
+
+
+def column_major(T: np.ndarray) -> bytes:
+    """Bone matrices for the browser: (..., 4, 4) -> bytes of (..., 16) float32, column-major."""
+    return np.ascontiguousarray(np.swapaxes(T, -1, -2), dtype=np.float32).tobytes()
+
+
+def skin_influences(W: Any, weight_index: np.ndarray, cap: int = MAX_INFLUENCES) -> tuple[np.ndarray, np.ndarray]:
+    """Per-vertex (bone, weight) pairs for the GPU: the nonzero weights of each row, largest first.
+
+    W             (nv, nw) weights (dense or sparse), used as given (negative ones too)
+    weight_index  (n,) the weight column of each bone (-1: none); columns no bone uses are left
+                  out (their transform is zero in linear blend skinning)
+    returns       bones (nv, k) uint16 and weights (nv, k) float32, k a multiple of 4 (at least
+                  4) and at most ``cap``; unused slots have weight 0.  Slot 0 holds the vertex's
+                  most weighted bone (the sign pivot of dual quaternion skinning).  A vertex with
+                  more than ``cap`` nonzero weights keeps its ``cap`` largest.
+    """
+    W = W.toarray() if hasattr(W, "toarray") else np.asarray(W, float)
+    bone_of_column = np.full(W.shape[1], -1)
+    has = weight_index >= 0
+    bone_of_column[weight_index[has]] = np.flatnonzero(has)
+    usable = (W != 0) & (bone_of_column >= 0)[None, :]
+    k = int(min(max(-(-int(usable.sum(axis=1).max(initial=1)) // 4) * 4, 4), cap))
+    order = np.argsort(np.where(usable, -W, np.inf), axis=1, kind="stable")[:, :k]
+    keep = np.take_along_axis(usable, order, axis=1)
+    weights = np.where(keep, np.take_along_axis(W, order, axis=1), 0.0)
+    bones = np.where(keep, bone_of_column[order], 0)
+    return bones.astype(np.uint16), weights.astype(np.float32)
+
+
+def _f32(a: ArrayLike) -> bytes:
+    return np.ascontiguousarray(a, dtype=np.float32).tobytes()
+
+
+class LiveView(anywidget.AnyWidget):
+    """A rig drawn live in the browser: orbit (left drag), pan (right drag), zoom (wheel), reset (⟲).
+
+    rig        the rig to draw (its skeleton is not modified)
+    mesh       draw the skinned mesh (when the rig has one)
+    skeleton   draw the bones as pyramids (coloured per bone, bright on the +y bend side) and joints
+    shading    "smooth" or "flat" mesh shading
+    coloring   "skin", "weights" (blended bone colours) or "heat" (one bone's weights, see ``bone``)
+    method     "lbs" or "dqs" skinning (both on the GPU)
+    effectors  bone indices whose tips are end effectors (default ``rig.ik_bones``)
+    goals      (k, 3) goal positions, one per effector, joined to them by lines; None for none
+    paths      bone indices whose tip paths over the animation are drawn (keys marked)
+    size       (width, height) pixels at most; the view scales down to the width available
+    draggable  goals can be dragged with the mouse (the browser reports drags in :attr:`drag`)
+
+    The element carries ``data-kinlab-frame``, a counter bumped each time a new pose is drawn.
+    """
+
+    _esm = (STATIC / "loader.js").read_text(encoding="utf-8")
+    _runtime = t.Instance(_Runtime).tag(sync=True, **ipywidgets.widget_serialization)
+    _bundle_hash = t.Unicode().tag(sync=True)
+    size = t.List(t.Int(), [800, 600]).tag(sync=True)
+    look = t.Dict().tag(sync=True)
+    mesh = t.Dict().tag(sync=True)
+    skeleton = t.Dict().tag(sync=True)
+    camera = t.Dict().tag(sync=True)
+    matrices = t.Bytes().tag(sync=True)
+    pose_id = t.Int(0).tag(sync=True)
+    method = t.Unicode("lbs").tag(sync=True)
+    colors = t.Bytes().tag(sync=True)
+    effectors = t.List(t.Int()).tag(sync=True)
+    goals = t.Bytes().tag(sync=True)
+    draggable = t.Bool(False).tag(sync=True)
+    drag = t.Dict().tag(sync=True, echo_update=False)
+    solved = t.Int(0).tag(sync=True)
+    paths = t.Dict().tag(sync=True)
+    clip = t.Dict().tag(sync=True)
+    source = t.Unicode("pose").tag(sync=True)
+    time = t.Float(0.0).tag(sync=True, echo_update=False)
+    playing = t.Bool(False).tag(sync=True)
+    loop = t.Bool(True).tag(sync=True)
+    webgl = t.Bool(True).tag(sync=True, echo_update=False)
+
+    def __init__(
+        self,
+        rig: Rig,
+        *,
+        mesh: bool = True,
+        skeleton: bool = True,
+        shading: str = "smooth",
+        coloring: str = "skin",
+        bone: int = 0,
+        method: str = "lbs",
+        effectors: Sequence[int] | None = None,
+        goals: ArrayLike | None = None,
+        paths: Sequence[int] = (),
+        size: tuple[int, int] = (800, 600),
+        opacity: float | None = None,
+        draggable: bool = False,
+    ) -> None:
+        if shading not in ("smooth", "flat"):
+            raise KinlabValueError(f"shading: expected 'smooth' or 'flat', got {shading!r}")
+        runtime = _runtime()
+        super().__init__(_runtime=runtime, _bundle_hash=hashlib.sha256(runtime.code.encode()).hexdigest()[:16])
+        self.rig = rig
+        self.skel = rig.skeleton.copy()
+        n = self.skel.n_bones
+        self._lock = threading.RLock()  # updates come from comm threads and solver threads alike
+        self._effectors = as_index_array(rig.ik_bones if effectors is None else effectors, "effectors", n)
+        self._paths = as_index_array(list(paths), "paths", n)
+        self._coloring, self._bone = "skin", 0
+        self._shading, self._opacity = shading, 1.0 if opacity is None else float(opacity)
+        self._has_mesh = mesh and rig.vertices is not None and rig.faces is not None
+        self._rest_normals = vertex_normals(rig.vertices, rig.faces) if self._has_mesh else None
+        with self.hold_sync():
+            self.size = [int(size[0]), int(size[1])]
+            self.draggable = bool(draggable)
+            self.effectors = self._effectors.tolist()
+            self.skeleton = self._skeleton_state(skeleton)
+            if self._has_mesh:
+                self.mesh = self._mesh_state(rig.weights)
+            T = forward_kinematics(self.skel)
+            self.camera = self._frame(T)
+            self.look = {
+                "background": list(BACKGROUND), "goal": list(GOAL), "effector": list(EFFECTOR),
+                "path": list(PATH), "radius": self.camera["radius"],
+            }  # fmt: skip
+            self.update(T=T, goals=goals, coloring=coloring, bone=bone, method=method)
+            if len(self._paths):
+                self._set_paths(rig.animation)
+
+    # -- state sent once ----------------------------------------------------------------------
+
+    def _skeleton_state(self, draw_bones: bool) -> dict[str, Any]:
+        skel, n = self.skel, self.skel.n_bones
+        rest = np.tile(np.eye(4), (n, 1, 1))
+        state: dict[str, Any] = {
+            "n_bones": n,
+            "rest_tails": _f32(tails(skel, T=rest)),
+            "rest_tips": _f32(tips(skel, T=rest)),
+        }
+        if draw_bones:
+            P, F = bone_shape()
+            P = np.concatenate([P * skel.length[:, None, None], np.ones((n, 6, 1))], axis=-1)  # (n, 6, 4)
+            P = np.einsum("nij,nkj->nki", skel.rest_T, P)[..., :3]  # in rest space, posed by T[i]
+            state["bone_positions"] = _f32(P[:, F].reshape(-1, 3))  # (n * 8 faces * 3 corners, 3)
+            face = np.repeat(bone_face_colors(skel.weight_index), 3, axis=1)  # (n, 24, 3)
+            state["bone_colors"] = (face.reshape(-1, 3) * 255).astype(np.uint8).tobytes()
+            state["bone_of_vertex"] = np.repeat(np.arange(n, dtype=np.uint16), 24).tobytes()
+        return state
+
+    def _mesh_state(self, W: Any) -> dict[str, Any]:
+        rig = self.rig
+        nv = len(rig.vertices)
+        if W is None:  # no weights: the mesh stays at rest (the browser's bone n is the identity)
+            bones, weights = np.zeros((nv, 4), np.uint16), np.zeros((nv, 4), np.float32)
+            bones[:, 0], weights[:, 0] = self.skel.n_bones, 1.0
+        else:
+            bones, weights = skin_influences(W, self.skel.weight_index)
+        return {
+            "positions": _f32(rig.vertices),
+            "normals": _f32(self._rest_normals),
+            "faces": np.ascontiguousarray(rig.faces, dtype=np.uint32).tobytes(),
+            "influences": int(bones.shape[1]),
+            "influence_bones": bones.tobytes(),
+            "influence_weights": weights.tobytes(),
+            "shading": self._shading,
+            "opacity": self._opacity,
+        }
+
+    def _frame(self, T: np.ndarray, poses: np.ndarray | None = None) -> dict[str, Any]:
+        pts = [tips(self.skel, T=T), tails(self.skel, T=T)]
+        if self._has_mesh:
+            pts.append(self.rig.vertices)
+        anim = self.rig.animation
+        if len(self._paths) and anim is not None and anim.n_keys:  # the whole animation's reach
+            Ta = forward_kinematics(self.skel, anim.sample(np.linspace(anim.start, anim.end, 24)))
+            pts += [tips(self.skel, T=Ta).reshape(-1, 3), tails(self.skel, T=Ta).reshape(-1, 3)]
+        center, radius = framing(np.vstack(pts))
+        return {"center": center.tolist(), "radius": radius}
+
+    # -- updates ------------------------------------------------------------------------------
+
+    def update(
+        self,
+        xzx: ArrayLike | None = None,
+        *,
+        T: np.ndarray | None = None,
+        goals: ArrayLike | None = None,
+        coloring: str | None = None,
+        bone: int | None = None,
+        method: str | None = None,
+        animation: Animation | None = None,
+        weights: Any = None,
+        solved: int | None = None,
+    ) -> None:
+        """Pose the view and change what is shown; every argument is optional (as ``Scene.update``).
+
+        xzx        (n, 3) pose angles, degrees (or T: (n, 4, 4) posed transforms)
+        goals      (k, 3) goal positions of the effectors
+        coloring   "skin", "weights" or "heat";  bone: the bone whose heat map is shown
+        method     "lbs" or "dqs"
+        animation  an :class:`~kinlab.Animation` whose tip paths (``paths`` bones) are drawn
+        weights    (nv, nw) new skinning weights (dense or sparse) for the mesh
+        solved     the drag request (:attr:`drag` ``seq``) this pose answers
+        """
+        with self._lock, self.hold_sync():
+            if method is not None:
+                if method not in SKINNING_METHODS:
+                    raise KinlabValueError(f"method: expected one of {SKINNING_METHODS}, got {method!r}")
+                self.method = method
+            if xzx is not None:
+                self.skel.xzx = as_array(xzx, "xzx", (self.skel.n_bones, 3))
+                T = forward_kinematics(self.skel)
+            if T is not None:
+                self.matrices = column_major(as_array(T, "T", (self.skel.n_bones, 4, 4)))
+                self.pose_id += 1
+                self.source = "pose"
+            if goals is not None:
+                self.goals = _f32(as_array(goals, "goals", (len(self._effectors), 3)))
+            if weights is not None and self._has_mesh:
+                self.rig = _with_weights(self.rig, weights)
+                self.mesh = self._mesh_state(weights)
+                coloring = self._coloring if coloring is None else coloring
+            if coloring is not None or bone is not None:
+                self._color(self._coloring if coloring is None else coloring, self._bone if bone is None else bone)
+            if animation is not None and len(self._paths):
+                self._set_paths(animation)
+            if solved is not None:
+                self.solved = int(solved)
+
+    def _color(self, coloring: str, bone: int) -> None:
+        if coloring not in COLORINGS:
+            raise KinlabValueError(f"coloring: expected one of {COLORINGS}, got {coloring!r}")
+        if not 0 <= int(bone) < self.skel.n_bones:
+            raise KinlabValueError(f"bone: expected an index in [0, {self.skel.n_bones}), got {bone}")
+        if (coloring, int(bone)) == (self._coloring, self._bone) and self.colors:
+            return  # colours are sent once per choice
+        self._coloring, self._bone = coloring, int(bone)
+        if self._has_mesh:
+            rgb = mesh_colors(coloring, self.rig.weights, len(self.rig.vertices), int(self.skel.weight_index[bone]))
+            self.colors = (rgb * 255).astype(np.uint8).tobytes()
+
+    def _set_paths(self, animation: Animation) -> None:
+        m = PATH_SAMPLES
+        span = np.linspace(animation.start, animation.end, m) if animation.duration > 0 else np.zeros(m)
+        P = tips(self.skel, self._paths, T=forward_kinematics(self.skel, animation.sample(span)))  # (m, k, 3)
+        key_t = sorted({t for b in animation.bones for t, _ in animation.keys(b)})
+        keys = np.zeros((0, 3))
+        if key_t:
+            Tk = forward_kinematics(self.skel, animation.sample(np.array(key_t)))
+            keys = tips(self.skel, self._paths, T=Tk).reshape(-1, 3)
+        self.paths = {"points": _f32(np.swapaxes(P, 0, 1).reshape(-1, 3)), "samples": m, "keys": _f32(keys)}
+
+    def bake(self, poses: ArrayLike, fps: float, start: float = 0.0, captions: Sequence[str] | None = None) -> None:
+        """Send a clip: (F, n, 3) poses (degrees) at ``fps`` from time ``start`` (seconds), as bone
+        matrices the browser plays at the display rate (:attr:`playing`, :attr:`time`, :attr:`loop`)
+        and shows at :attr:`time` when paused.  ``captions``: one line per frame, shown over the view.
+        """
+        poses = as_array(poses, "poses", (None, self.skel.n_bones, 3))
+        if not len(poses) or not fps > 0:
+            raise KinlabValueError(f"bake: expected at least one pose and fps > 0, got {len(poses)} poses at {fps}")
+        clip = {
+            "matrices": column_major(forward_kinematics(self.skel, poses)),
+            "n_frames": len(poses),
+            "fps": float(fps),
+            "start": float(start),
+        }
+        if captions is not None:
+            clip["captions"] = [str(c) for c in captions]
+        with self._lock, self.hold_sync():
+            self.clip = clip
+            self.source = "clip"
+
+    def bake_animation(self, animation: Animation, fps: float = 60.0) -> None:
+        """Bake ``animation`` from its start to its end at ``fps`` (see :meth:`bake`)."""
+        n = max(round(animation.duration * fps) + 1, 1)
+        self.bake(animation.sample(animation.start + np.arange(n) / fps), fps, animation.start)
+
+    def play(self, from_start: bool = True) -> None:
+        """Play the baked clip in the browser (once, unless :attr:`loop`)."""
+        with self._lock, self.hold_sync():
+            if from_start:
+                self.time = float(self.clip.get("start", 0.0))
+            self.source = "clip"
+            self.playing = True
+
+    def wait(self, timeout: float = 10.0) -> bool:
+        """Nothing to wait for in the kernel: updates are sent as they are made (for scripts and
+        tests that treat this view like the picture view)."""
+        return True
+
+
+def _with_weights(rig: Rig, weights: Any) -> Rig:
+    """A shallow copy of ``rig`` with other weights: the caller's rig keeps its own."""
+    rig = copy.copy(rig)
+    rig.weights = weights
+    return rig
