@@ -170,6 +170,7 @@ class View {
     this.disposers = [];
     el.classList.add("kinlab-live");
     el.dataset.kinlabFrame = "0";
+    el.dataset.kinlabId = model.get("view_id");
     el.style.width = "100%";
 
     this.box = document.createElement("div");
@@ -179,7 +180,9 @@ class View {
     this.box.appendChild(this.canvas);
     el.appendChild(this.box);
 
-    const gl = this.canvas.getContext("webgl2", { antialias: true, preserveDrawingBuffer: false });
+    // no MSAA: with software WebGL (SwiftShader, no GPU) it multiplies the cost of a frame
+    const antialias = model.get("antialias");
+    const gl = this.canvas.getContext("webgl2", { antialias, preserveDrawingBuffer: false });
     if (!gl) {
       this.box.textContent = "WebGL 2 is not available in this browser: kinlab falls back to pictures.";
       model.set("webgl", false);
@@ -187,7 +190,7 @@ class View {
       this.renderer = null;
       return;
     }
-    this.renderer = new THREE.WebGLRenderer({ canvas: this.canvas, context: gl, antialias: true });
+    this.renderer = new THREE.WebGLRenderer({ canvas: this.canvas, context: gl, antialias });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
     this.renderer.autoClear = false;
     this.build();
@@ -653,7 +656,18 @@ class View {
       },
       "change:solved": () => {
         this.pendingSolved = m.get("solved");
+        const sent = this.dragSent.get(this.pendingSolved);
+        if (sent !== undefined) (this.latencies.arrive ??= []).push(performance.now() - sent);
       },
+    };
+    // A message from the kernel sets several attributes, then fires "change" once: draw a new
+    // pose right away rather than on the next animation frame (one frame less of latency).
+    handlers.change = () => {
+      if (this.poseDirty) {
+        cancelAnimationFrame(this.scheduled);
+        this.scheduled = 0;
+        this.draw();
+      }
     };
     for (const [event, fn] of Object.entries(handlers)) {
       m.on(event, fn);
@@ -735,6 +749,16 @@ class View {
       goals: () => Array.from(this.goals || []),
       effectorTips: () => this.effectorBones.map((b) => Array.from(this.posedTips.slice(3 * b, 3 * b + 3))),
       pixelStats: () => this.pixelStats(),
+      drawTime: (n) => {
+        // ms per frame drawn, waiting for the GPU (gl.finish): what a new pose costs the browser
+        const gl = this.renderer.getContext();
+        const t0 = performance.now();
+        for (let i = 0; i < n; i++) {
+          this.draw();
+          gl.finish();
+        }
+        return (performance.now() - t0) / n;
+      },
       skinnedPositions: () => this.skinnedPositions(),
     };
   }

@@ -124,6 +124,7 @@ class LiveView(anywidget.AnyWidget):
     _esm = (STATIC / "loader.js").read_text(encoding="utf-8")
     _runtime = t.Instance(_Runtime).tag(sync=True, **ipywidgets.widget_serialization)
     _bundle_hash = t.Unicode().tag(sync=True)
+    view_id = t.Unicode().tag(sync=True)  # the model id, on the element as data-kinlab-id (tests find views by it)
     size = t.List(t.Int(), [800, 600]).tag(sync=True)
     look = t.Dict().tag(sync=True)
     mesh = t.Dict().tag(sync=True)
@@ -145,6 +146,7 @@ class LiveView(anywidget.AnyWidget):
     playing = t.Bool(False).tag(sync=True)
     loop = t.Bool(True).tag(sync=True)
     webgl = t.Bool(True).tag(sync=True, echo_update=False)
+    antialias = t.Bool(False).tag(sync=True)  # MSAA: smoother edges, several times the cost in software WebGL
 
     def __init__(
         self,
@@ -178,6 +180,7 @@ class LiveView(anywidget.AnyWidget):
         self._has_mesh = mesh and rig.vertices is not None and rig.faces is not None
         self._rest_normals = vertex_normals(rig.vertices, rig.faces) if self._has_mesh else None
         with self.hold_sync():
+            self.view_id = self.model_id
             self.size = [int(size[0]), int(size[1])]
             self.draggable = bool(draggable)
             self.effectors = self._effectors.tolist()
