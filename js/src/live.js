@@ -79,19 +79,32 @@ void klSkin(inout vec3 p, inout vec3 n) {
 `;
 }
 
-// A lit material (three's Phong) whose vertex stage skins with klSkin.
-function skinnedMaterial(uniforms, slots, options) {
-  const material = new THREE.MeshPhongMaterial(options);
-  material.onBeforeCompile = (shader) => {
-    Object.assign(shader.uniforms, uniforms);
-    shader.vertexShader = shader.vertexShader
-      .replace("#include <skinning_pars_vertex>", skinningGLSL(slots))
-      .replace("#include <skinbase_vertex>", "vec3 klP = vec3(position);")
-      .replace("#include <skinnormal_vertex>", "klSkin(klP, objectNormal);")
-      .replace("#include <skinning_vertex>", "transformed = klP;");
-  };
-  material.customProgramCacheKey = () => `kinlab-skin-${slots}`;
-  return material;
+// A skinned, lit material.  Lighting is computed per vertex (a headlight, two-sided, with a
+// little specular): without a GPU (software WebGL) the cost of a frame is per pixel, so the
+// fragment stage only writes the interpolated colour.
+function skinnedMaterial(uniforms, slots, { opacity = 1, closed = false } = {}) {
+  return new THREE.ShaderMaterial({
+    glslVersion: THREE.GLSL3,
+    uniforms,
+    vertexColors: true,
+    side: closed ? THREE.FrontSide : THREE.DoubleSide, // a closed mesh hides its back faces
+    transparent: opacity < 1,
+    defines: { KL_OPACITY: opacity.toFixed(4) },
+    vertexShader: `${skinningGLSL(slots)}
+out vec3 klShade;
+void main() {
+  vec3 p = position, n = normal;
+  klSkin(p, n);
+  vec4 mv = modelViewMatrix * vec4(p, 1.0);
+  vec3 N = normalize(normalMatrix * n);
+  float d = abs(dot(N, normalize(-mv.xyz)));
+  klShade = color * (0.38 + 0.62 * d) + 0.18 * pow(d, 24.0);
+  gl_Position = projectionMatrix * mv;
+}`,
+    fragmentShader: `in vec3 klShade;
+out vec4 klColor;
+void main() { klColor = vec4(klShade, KL_OPACITY); }`,
+  });
 }
 
 // Skinned rest positions written as colours into a float target, one pixel per vertex: the
@@ -249,6 +262,11 @@ class View {
 
   buildMesh() {
     const mesh = this.model.get("mesh");
+    if (this.mesh) {
+      this.main.remove(this.mesh);
+      this.mesh.geometry.dispose();
+      this.mesh.material.dispose();
+    }
     this.mesh = null;
     if (!mesh || !mesh.positions) return;
     const geometry = new THREE.BufferGeometry();
@@ -258,16 +276,17 @@ class View {
     const nv = geometry.attributes.position.count;
     geometry.setAttribute("color", new THREE.BufferAttribute(new Uint8Array(3 * nv).fill(220), 3, true));
     setInfluences(geometry, u16(mesh.influence_bones), f32(mesh.influence_weights), mesh.influences);
+    this.skinGeometry = geometry; // one vertex per mesh vertex (what the read-back skins)
+    let drawn = geometry;
+    if (mesh.shading === "flat") {
+      drawn = geometry.toNonIndexed(); // each face its own corners, normals of the face
+      drawn.computeVertexNormals();
+    }
     const material = skinnedMaterial(this.uniforms, mesh.influences / 4, {
-      vertexColors: true,
-      flatShading: mesh.shading === "flat",
-      shininess: 20,
-      specular: 0x333333,
-      side: THREE.DoubleSide,
-      transparent: mesh.opacity < 1,
       opacity: mesh.opacity,
+      closed: mesh.closed && mesh.opacity >= 1,
     });
-    this.mesh = new THREE.Mesh(geometry, material);
+    this.mesh = new THREE.Mesh(drawn, material);
     this.mesh.frustumCulled = false; // the rest-pose bounds say nothing about the posed mesh
     this.main.add(this.mesh);
     this.slots = mesh.influences / 4;
@@ -293,7 +312,7 @@ class View {
     geometry.setAttribute("klW0", new THREE.BufferAttribute(Wt, 4));
     geometry.computeVertexNormals();
     const uniforms = { ...this.uniforms, klMethod: { value: 0 } }; // bones are rigid: always LBS
-    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, 1, { vertexColors: true, flatShading: true }));
+    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, 1, { closed: true }));
     this.bones.frustumCulled = false;
     this.overlay.add(this.bones);
   }
@@ -301,7 +320,7 @@ class View {
   spheres(count, radius, color) {
     const mesh = new THREE.InstancedMesh(
       new THREE.SphereGeometry(radius, 16, 10),
-      new THREE.MeshPhongMaterial({ color: rgb(color) }),
+      new THREE.MeshLambertMaterial({ color: rgb(color) }),
       Math.max(count, 1),
     );
     mesh.count = count;
@@ -438,10 +457,17 @@ class View {
   setColors() {
     if (!this.mesh) return;
     const C = u8(this.model.get("colors"));
-    const attr = this.mesh.geometry.attributes.color;
+    const attr = this.skinGeometry.attributes.color;
     if (C.length !== attr.array.length) return;
     attr.array.set(C);
     attr.needsUpdate = true;
+    const drawn = this.mesh.geometry;
+    if (drawn !== this.skinGeometry) {
+      const index = this.skinGeometry.index.array;
+      const out = drawn.attributes.color.array;
+      for (let c = 0; c < index.length; c++) out.set(C.subarray(3 * index[c], 3 * index[c] + 3), 3 * c);
+      drawn.attributes.color.needsUpdate = true;
+    }
     this.requestRender();
   }
 
@@ -627,6 +653,12 @@ class View {
       },
       "change:goals": () => this.setGoals(),
       "change:colors": () => this.setColors(),
+      "change:mesh": () => {
+        this.buildMesh(); // new weights: new influences
+        this.setColors();
+        this.poseDirty = true;
+        this.requestRender();
+      },
       "change:paths": () => this.setPaths(),
       "change:method": () => {
         this.uniforms.klMethod.value = m.get("method") === "dqs" ? 1 : 0;
@@ -646,7 +678,12 @@ class View {
       },
       "change:time": () => {
         if (this.ownTime) return;
-        if (m.get("playing")) Object.assign(this.play, { t0: performance.now(), time0: m.get("time") });
+        if (m.get("playing")) {
+          // while playing, a linked slider echoes the time back (rounded to its step): only a
+          // real jump (someone scrubbing) moves the playback
+          if (Math.abs(m.get("time") - (this.playTime ?? 0)) < 0.25) return;
+          Object.assign(this.play, { t0: performance.now(), time0: m.get("time") });
+        }
         this.playTime = m.get("time");
         if (m.get("source") === "clip") this.showClipAt(m.get("time"));
       },
@@ -750,12 +787,13 @@ class View {
       effectorTips: () => this.effectorBones.map((b) => Array.from(this.posedTips.slice(3 * b, 3 * b + 3))),
       pixelStats: () => this.pixelStats(),
       drawTime: (n) => {
-        // ms per frame drawn, waiting for the GPU (gl.finish): what a new pose costs the browser
+        // ms per frame drawn, waiting for the GPU (reading one pixel back): what a pose costs
         const gl = this.renderer.getContext();
+        const px = new Uint8Array(4);
         const t0 = performance.now();
         for (let i = 0; i < n; i++) {
           this.draw();
-          gl.finish();
+          gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
         }
         return (performance.now() - t0) / n;
       },
@@ -787,7 +825,7 @@ class View {
   skinnedPositions() {
     if (!this.mesh) return [];
     const geometry = new THREE.BufferGeometry(); // the mesh's attributes without its faces: one point per vertex
-    for (const [name, attr] of Object.entries(this.mesh.geometry.attributes)) geometry.setAttribute(name, attr);
+    for (const [name, attr] of Object.entries(this.skinGeometry.attributes)) geometry.setAttribute(name, attr);
     const nv = geometry.attributes.position.count;
     const width = 256;
     const height = Math.ceil(nv / width);

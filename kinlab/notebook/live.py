@@ -43,6 +43,7 @@ from .look import (
     bone_shape,
     framing,
     mesh_colors,
+    outward_faces,
     vertex_normals,
 )
 
@@ -178,7 +179,11 @@ class LiveView(anywidget.AnyWidget):
         self._coloring, self._bone = "skin", 0
         self._shading, self._opacity = shading, 1.0 if opacity is None else float(opacity)
         self._has_mesh = mesh and rig.vertices is not None and rig.faces is not None
-        self._rest_normals = vertex_normals(rig.vertices, rig.faces) if self._has_mesh else None
+        if self._has_mesh:  # a closed mesh wound outwards lets the browser skip back faces (half the pixels)
+            outward = outward_faces(rig.vertices, rig.faces)
+            self._closed = outward is not None
+            self._faces = outward if self._closed else rig.faces
+            self._rest_normals = vertex_normals(rig.vertices, self._faces)
         with self.hold_sync():
             self.view_id = self.model_id
             self.size = [int(size[0]), int(size[1])]
@@ -228,7 +233,8 @@ class LiveView(anywidget.AnyWidget):
         return {
             "positions": _f32(rig.vertices),
             "normals": _f32(self._rest_normals),
-            "faces": np.ascontiguousarray(rig.faces, dtype=np.uint32).tobytes(),
+            "faces": np.ascontiguousarray(self._faces, dtype=np.uint32).tobytes(),
+            "closed": self._closed,
             "influences": int(bones.shape[1]),
             "influence_bones": bones.tobytes(),
             "influence_weights": weights.tobytes(),

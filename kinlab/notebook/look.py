@@ -17,7 +17,7 @@ from .._validate import as_array
 __all__ = [
     "BACKGROUND", "BONE_COLORS", "COLORINGS", "EFFECTOR", "GOAL", "PATH", "SKIN", "SKINNING_METHODS",
     "bone_colors", "bone_face_colors", "bone_shape", "framing", "heat_colors", "mesh_colors",
-    "vertex_normals", "weight_colors",
+    "outward_faces", "vertex_normals", "weight_colors",
 ]  # fmt: skip
 
 # One colour per weight column (bone), reused for bone pyramids and for blended weight colours.
@@ -127,3 +127,46 @@ def framing(points: ArrayLike) -> tuple[np.ndarray, float]:
         P = np.zeros((1, 3))
     center = 0.5 * (P.min(0) + P.max(0))
     return center, max(float(np.linalg.norm(P - center, axis=1).max()), 1e-3)
+
+
+def outward_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray | None:
+    """The faces of a closed mesh wound consistently, counter-clockwise seen from outside (so a
+    renderer may skip back faces); None when the mesh is not closed (some edge is not shared by
+    exactly two faces), where back faces must be drawn.
+
+    V  (nv, 3) positions; F  (nf, 3) triangle vertex indices
+    returns  (nf, 3) the same triangles, some with two corners swapped
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+    nf = len(F)
+    directed = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)  # edge e of face e // 3
+    key = np.sort(directed, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    k = key[order]
+    if nf == 0 or len(k) % 2 or not (k[0::2] == k[1::2]).all() or (len(k) > 2 and (k[2::2] == k[1:-1:2]).all(1).any()):
+        return None
+    a, b = order[0::2], order[1::2]  # the two sides of each edge
+    fa, fb = a // 3, b // 3
+    # the two faces agree when they run through their shared edge in opposite directions
+    flip = (directed[a] == directed[b]).all(axis=1).astype(np.int8)
+    G = coo_matrix((np.r_[flip, flip] + 1, (np.r_[fa, fb], np.r_[fb, fa])), shape=(nf, nf)).tocsr()
+    n_parts, part = connected_components(G, directed=False)
+    pred = np.arange(nf)
+    for p in range(n_parts):
+        root = int(np.argmax(part == p))
+        seen, pr = breadth_first_order(G, root, directed=False, return_predecessors=True)
+        pred[seen[1:]] = pr[seen[1:]]
+    # parity of flips along each face's tree path to its root, by pointer jumping
+    acc = np.where(pred == np.arange(nf), 0, np.asarray(G[np.arange(nf), pred]).ravel() - 1).astype(np.int8)
+    while (pred != pred[pred]).any():
+        acc ^= acc[pred]
+        pred = pred[pred]
+    out = F.copy()
+    out[acc == 1] = out[acc == 1][:, [0, 2, 1]]
+    P = V[out]
+    volume = np.bincount(part, weights=np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2])), minlength=n_parts)
+    inward = volume[part] < 0
+    out[inward] = out[inward][:, [0, 2, 1]]
+    return out

@@ -37,6 +37,7 @@ from .mailbox import Mailbox
 __all__ = ["BACKENDS", "IKWidget", "PictureView", "PoseWidget", "RenderThread", "TimelineWidget", "WeightsWidget"]
 
 BACKENDS = ("live", "pyvista")
+BAKE_FPS = 60.0  # the live timeline's clip: bone matrices at the display rate (at least)
 _LABELS = {"linear": "linear", "catmull_rom": "Catmull-Rom", "tcb": "TCB"}
 
 
@@ -330,8 +331,9 @@ class TimelineWidget(_RigView):
     editing for that bone: set a key at the current time from the angle sliders, move the chosen
     key to the current time, or delete it.  ``animation`` is the edited :class:`Animation`.
 
-    With the live backend the clip is baked once (bone matrices at ``fps``, again after each
-    edit) and the browser plays and scrubs it at the display rate, without asking the kernel.
+    fps  the time slider's step (and the pyvista backend's frame rate).  With the live backend
+         the clip is baked once (bone matrices at 60 frames/s or ``fps`` if higher, again after
+         each edit) and the browser plays and scrubs it at the display rate, without the kernel.
     """
 
     def __init__(
@@ -460,14 +462,11 @@ class TimelineWidget(_RigView):
         anim = self.animation
         if self.live:
             self.view.update(animation=anim)
-            self.view.bake(anim.sample(self._frame_times()), self.fps, self.time.min)
+            fps = max(self.fps, BAKE_FPS)
+            n = round((self.time.max - self.time.min) * fps) + 1
+            self.view.bake(anim.sample(self.time.min + np.arange(n) / fps), fps, self.time.min)
         else:
             self._update(xzx=anim.sample(self.time.value), animation=anim)
-
-    def _frame_times(self) -> np.ndarray:
-        """The baked frames' times: the time slider's range at ``fps``."""
-        n = round((self.time.max - self.time.min) * self.fps) + 1
-        return self.time.min + np.arange(n) / self.fps
 
     def _draw_plot(self) -> None:
         anim, b = self.animation, self.bone.value
