@@ -14,6 +14,9 @@ pytest.importorskip("pyvista", reason="the 3D views need the jupyter extra: pip 
 pytest.importorskip("ipywidgets", reason="the widgets need the jupyter extra: pip install '.[jupyter]'")
 
 from kinlab import viz, widgets
+from kinlab.notebook import cells, look
+from kinlab.notebook.live import LiveView, skin_influences
+from kinlab.notebook.mailbox import Mailbox
 
 
 @pytest.fixture
@@ -79,26 +82,26 @@ def test_skinned_normals_match_recomputed_normals_for_rigid_parts(arm):
         scene.update(pose)
         N = np.array(scene.data["mesh"].point_data["Normals"])
     # the arm's parts are rigid, so blended normals equal the posed mesh's own normals
-    np.testing.assert_allclose(N, viz._vertex_normals(arm.deform(pose), arm.faces), atol=1e-6)
+    np.testing.assert_allclose(N, look.vertex_normals(arm.deform(pose), arm.faces), atol=1e-6)
 
 
 def test_rerunning_a_cell_closes_the_scene_it_made(arm, monkeypatch):
-    monkeypatch.setattr(viz, "_install_cell_hook", lambda: None)
-    monkeypatch.setattr(viz, "_CELL_OWNED", {})
-    viz._cell_hook(types.SimpleNamespace(cell_id="cell-A"))
+    monkeypatch.setattr(cells, "_install_cell_hook", lambda: None)
+    monkeypatch.setattr(cells, "_CELL_OWNED", {})
+    cells._cell_hook(types.SimpleNamespace(cell_id="cell-A"))
     first = keep = other = again = None
     try:
         first = viz.Scene(arm, window_size=(64, 48))
         keep = [viz.Scene(arm, window_size=(64, 48)) for _ in range(2)]  # one run may make several
         assert not first.closed and not any(s.closed for s in keep)
-        viz._cell_hook(types.SimpleNamespace(cell_id="cell-B"))
+        cells._cell_hook(types.SimpleNamespace(cell_id="cell-B"))
         other = viz.Scene(arm, window_size=(64, 48))
-        viz._cell_hook(types.SimpleNamespace(cell_id="cell-A"))  # cell A runs again
+        cells._cell_hook(types.SimpleNamespace(cell_id="cell-A"))  # cell A runs again
         again = viz.Scene(arm, window_size=(64, 48))
         assert first.closed and all(s.closed for s in keep) and not again.closed and not other.closed
-        assert len(viz._CELL_OWNED["cell-A"][1]) == 1
+        assert len(cells._CELL_OWNED["cell-A"][1]) == 1
     finally:
-        viz._cell_hook(types.SimpleNamespace(cell_id=None))
+        cells._cell_hook(types.SimpleNamespace(cell_id=None))
         for s in (first, *(keep or []), other, again):
             if s is not None:
                 s.close()
@@ -171,10 +174,10 @@ def test_render_thread_reports_errors_and_keeps_going():
 
 
 def test_pose_widget_moves_the_picture_and_respects_limits(arm):
-    w = kl.PoseWidget(arm, size=(160, 120))
+    w = kl.PoseWidget(arm, size=(160, 120), backend="pyvista")
     try:
         assert w.wait()
-        first = w.image.value
+        first = w.view.value
         assert first[:2] == b"\xff\xd8"  # a JPEG
         bone = w.bone.value
         free = [s for s in w.sliders if not s.disabled]
@@ -183,16 +186,16 @@ def test_pose_widget_moves_the_picture_and_respects_limits(arm):
         assert w.wait()
         k = w.sliders.index(free[0])
         assert w.pose[bone, k] == min(arm.skeleton.xzx_max[bone, k], 180)
-        assert w.image.value != first
+        assert w.view.value != first
         w.reset.click()
         assert w.wait() and not w.pose.any()
     finally:
         w.close()
-    assert not w.renderer.alive
+    assert not w.view.renderer.alive
 
 
 def test_timeline_widget_edits_keys_and_switches_interpolation(arm):
-    w = kl.TimelineWidget(arm, size=(160, 120))
+    w = kl.TimelineWidget(arm, size=(160, 120), backend="pyvista")
     try:
         w.bone.value = 3
         w.time.value = 1.25
@@ -219,7 +222,7 @@ def test_timeline_widget_edits_keys_and_switches_interpolation(arm):
 
 
 def test_ik_widget_reaches_a_moved_goal(arm):
-    w = kl.IKWidget(arm, size=(160, 120))
+    w = kl.IKWidget(arm, size=(160, 120), backend="pyvista")
     try:
         assert w.wait()
         assert w.solver.value == "solve_ik"
@@ -240,17 +243,17 @@ def test_ik_widget_reaches_a_moved_goal(arm):
 
 def test_weights_widget_views_and_sources():
     finger = kl.demo_rig("finger")
-    w = kl.WeightsWidget(finger, size=(200, 140))
+    w = kl.WeightsWidget(finger, size=(200, 140), backend="pyvista")
     try:
         assert w.wait()
-        lbs, dqs = w.lbs_image.value, w.dqs_image.value
+        lbs, dqs = w.lbs_view.value, w.dqs_view.value
         w.twist.value = 150
-        assert w.wait() and w.lbs_image.value != lbs and w.dqs_image.value != dqs
+        assert w.wait() and w.lbs_view.value != lbs and w.dqs_view.value != dqs
         w.source.value = "heat"
         assert w.wait() and "heat" in w._weights and w.status.value == ""
     finally:
         w.close()
-    assert not any(r.alive for _, r in w._views)
+    assert not any(v.renderer.alive for v in w.views)
 
 
 def test_cli_demo_and_render_write_animated_gifs(tmp_path, capsys):
@@ -271,3 +274,200 @@ def test_cli_demo_and_render_write_animated_gifs(tmp_path, capsys):
     kl.write_rig(kl.Rig(kl.demo_rig("finger").skeleton, name="still"), tmp_path / "still.json")
     assert main(["render", str(tmp_path / "still.json")]) == 1
     assert "no keyframes" in capsys.readouterr().err
+
+
+# -- the live backend, kernel side ---------------------------------------------------------------
+
+
+def _matrices(data: bytes, n: int) -> np.ndarray:
+    """Bone matrices as the browser receives them: (.., n, 16) float32 column-major -> (.., n, 4, 4)."""
+    return np.swapaxes(np.frombuffer(data, np.float32).reshape(-1, n, 4, 4), -1, -2)
+
+
+def test_mailbox_serves_only_the_newest_request_and_drops_the_rest():
+    gate, seen, threads = threading.Event(), [], set()
+
+    def handle(item):
+        gate.wait(5)
+        seen.append(item)
+        threads.add(threading.get_ident())
+
+    box = Mailbox(handle)
+    box.post(0)  # taken at once; the worker blocks on the gate ...
+    while box._full:  # ... once it has taken item 0
+        threading.Event().wait(0.001)
+    posters = [threading.Thread(target=box.post, args=(v,)) for v in range(1, 30)]
+    for t in posters:  # ... while other threads (like comm subshells) keep posting
+        t.start()
+    for t in posters:
+        t.join()
+    box.post(99)
+    gate.set()
+    assert box.wait(10)
+    box.close()
+    assert seen == [0, 99] and box.dropped == 29 and box.handled == 2
+    assert len(threads) == 1 and threading.get_ident() not in threads and not box.alive
+
+
+@pytest.mark.parametrize("name", ["robot-arm", "character"])
+def test_live_view_sends_kinlabs_fk_as_bone_matrices(name):
+    rig = kl.demo_rig(name)
+    view = LiveView(rig, paths=rig.ik_bones)
+    skel = rig.skeleton
+    rng = np.random.default_rng(1)
+    pose = rng.uniform(np.maximum(skel.xzx_min, -120), np.minimum(skel.xzx_max, 120))
+    first = view.pose_id
+    view.update(pose)
+    assert view.pose_id == first + 1 and view.source == "pose"
+    T = kl.forward_kinematics(skel, pose)
+    np.testing.assert_allclose(_matrices(view.matrices, skel.n_bones)[0], T, atol=1e-6)
+    # the browser poses joints and tips as T[i] applied to rest-space points: the same as kinlab's
+    n = skel.n_bones
+    rest_tips = np.frombuffer(view.skeleton["rest_tips"], np.float32).reshape(n, 3)
+    posed = np.einsum("nij,nj->ni", T[:, :3, :3], rest_tips) + T[:, :3, 3]
+    np.testing.assert_allclose(posed, kl.tips(skel.at(pose)), atol=1e-6)
+    assert rig.skeleton.xzx.any() == skel.xzx.any()  # the view poses its own copy
+    with pytest.raises(kl.KinlabValueError, match="method"):
+        view.update(method="magic")
+    with pytest.raises(kl.ShapeError):
+        view.update(np.zeros((n + 1, 3)))
+
+
+def test_skin_influences_reproduce_linear_blend_skinning():
+    """LBS rebuilt from the (bone, weight) slots the GPU gets equals kinlab's, for dense, sparse
+    and bbw-like weights with tiny negatives; slot 0 holds the most weighted bone."""
+    import scipy.sparse as sp
+
+    rig = kl.demo_rig("character")
+    skel, V = rig.skeleton, rig.vertices
+    rng = np.random.default_rng(2)
+    pose = rng.uniform(np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90))
+    T = kl.forward_kinematics(skel, pose)
+    noisy = rig.weights + np.where(rig.weights == 0, -1e-4 * rng.random(rig.weights.shape), 0)
+    for W in (rig.weights, sp.csr_matrix(rig.weights), noisy):
+        bones, weights = skin_influences(W, skel.weight_index)
+        assert bones.shape[1] % 4 == 0 and bones.dtype == np.uint16 and weights.dtype == np.float32
+        Vh = np.column_stack([V, np.ones(len(V))])
+        by_slots = np.einsum("vk,vkij,vj->vi", weights.astype(float), T[bones.astype(int)], Vh)[:, :3]
+        expected = kl.linear_blend_skinning(V, skel, T, W, check=False)
+        np.testing.assert_allclose(by_slots, expected, atol=1e-5)
+        dense = W.toarray() if hasattr(W, "toarray") else W
+        pivot = skel.weight_index[bones[:, 0]]
+        np.testing.assert_array_equal(pivot, np.argmax(dense, axis=1))
+
+
+def test_outward_faces_repairs_winding_and_rejects_open_meshes():
+    trimesh = pytest.importorskip("trimesh")
+    rng = np.random.default_rng(3)
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    box = trimesh.creation.box(extents=(1, 2, 3))
+    box.apply_translation([5, 0, 0])
+    both = trimesh.util.concatenate([ball, box])
+    F = both.faces.copy()
+    flipped = rng.random(len(F)) < 0.4
+    F[flipped] = F[flipped][:, ::-1]
+    fixed = look.outward_faces(both.vertices, F)
+    repaired = trimesh.Trimesh(both.vertices, fixed, process=False)
+    assert repaired.is_winding_consistent
+    assert all(part.volume > 0 for part in repaired.split(only_watertight=False))
+    np.testing.assert_array_equal(np.sort(fixed, axis=1), np.sort(F, axis=1))  # the same triangles
+    assert look.outward_faces(ball.vertices, ball.faces[1:]) is None  # a hole: back faces show
+
+
+def test_live_timeline_bakes_the_clip_as_sampled_fk(arm):
+    w = kl.TimelineWidget(arm, size=(160, 120))
+    try:
+        clip, n = w.view.clip, arm.skeleton.n_bones
+        assert w.view.source == "clip" and clip["fps"] == widgets.BAKE_FPS
+        t = clip["start"] + np.arange(clip["n_frames"]) / clip["fps"]
+        assert t[-1] == pytest.approx(w.time.max)
+        M = _matrices(clip["matrices"], n)
+        np.testing.assert_allclose(M, kl.forward_kinematics(arm.skeleton, w.animation.sample(t)), atol=1e-5)
+        w.bone.value, w.time.value = 3, 1.25
+        w.angles[1].value = 33.0
+        w._edit("set")  # editing a key bakes the clip again
+        M = _matrices(w.view.clip["matrices"], n)
+        k = round((1.25 - clip["start"]) * clip["fps"])
+        np.testing.assert_allclose(M[k], kl.forward_kinematics(arm.skeleton, w.animation.sample(1.25)), atol=1e-5)
+        assert w.view.paths["keys"] and len(w.view.paths["points"]) == 4 * 3 * 120 * len(arm.ik_bones)
+    finally:
+        w.close()
+
+
+def test_live_ik_widget_solves_browser_drags_newest_first():
+    rig = kl.demo_rig("character")
+    w = kl.IKWidget(rig, size=(160, 120))
+    try:
+        assert w.view.draggable and len(w.bones) == 2
+        goals = w.goals.copy()
+        target = goals[1] + [0.05, -0.1, 0.05]
+        for seq, s in enumerate(np.linspace(0, 1, 20), start=1):  # a drag arriving faster than solves
+            w.view.drag = {"goal": 1, "position": (goals[1] + s * (target - goals[1])).tolist(), "seq": seq}
+        w.view.drag = {"goal": 1, "position": target.tolist(), "seq": 21, "done": True}
+        assert w.wait()
+        assert w.view.solved == 21 and w._solves.handled + w._solves.dropped == 21
+        reached = kl.tips(rig.skeleton.at(w.pose), w.bones)
+        np.testing.assert_allclose(reached[1], target, atol=1e-4)
+        np.testing.assert_allclose(reached[0], goals[0], atol=1e-4)  # the other hand stays
+        np.testing.assert_allclose(np.frombuffer(w.view.goals, np.float32).reshape(2, 3)[1], target, atol=1e-6)
+        assert w.goal.value == 1 and w.xyz[0].value == pytest.approx(target[0], abs=0.01)
+        w.solver.value, w.iterations.value = "pgd", 4
+        w.view.drag = {"goal": 0, "position": (goals[0] + [0, -0.05, 0]).tolist(), "seq": 22, "done": True}
+        assert w.wait() and w.counter.value.startswith("4 iterations")
+        w._replay()  # the textbook solver's iterations, one clip frame each
+        clip = w.view.clip
+        assert clip["n_frames"] == 5 and w.view.playing and not w.view.loop
+        assert clip["captions"][0].startswith("iteration 0/4")
+        M = _matrices(clip["matrices"], rig.skeleton.n_bones)
+        np.testing.assert_allclose(M[-1], kl.forward_kinematics(rig.skeleton, w.pose), atol=1e-5)
+    finally:
+        w.close()
+
+
+def test_live_weights_widget_sends_colours_once_per_choice():
+    finger = kl.demo_rig("finger")
+    w = kl.WeightsWidget(finger, size=(200, 140))
+    try:
+        heat, lbs, dqs = w.views
+        assert (lbs.method, dqs.method) == ("lbs", "dqs")
+        sent = []
+        heat.observe(lambda ch: sent.append(ch["new"]), "colors")
+        w.twist.value = 150  # a pose: no colours
+        assert not sent
+        w.bone.value = next(b for _, b in w.bone.options if b != w.bone.value)
+        col = finger.skeleton.weight_index[w.bone.value]
+        expected = (look.heat_colors(finger.weights[:, col]) * 255).astype(np.uint8)
+        assert len(sent) == 1 and np.array_equal(np.frombuffer(sent[0], np.uint8).reshape(-1, 3), expected)
+        w.source.value = "envelope"  # new weights: new influences, colours again
+        _, weights = skin_influences(w._weights["envelope"], finger.skeleton.weight_index)
+        assert lbs.mesh["influence_weights"] == weights.tobytes()
+    finally:
+        w.close()
+
+
+def test_no_webgl_in_the_browser_switches_to_pictures(arm):
+    w = kl.PoseWidget(arm, size=(160, 120))
+    try:
+        w.sliders[1].value = 30.0
+        live = w.view
+        live.webgl = False  # what the browser reports when it cannot make a WebGL 2 context
+        assert isinstance(w.view, widgets.PictureView) and w.backend == "pyvista"
+        assert w._slot(0).children == (w.view,)
+        assert w.wait() and w.view.value[:2] == b"\xff\xd8"
+        np.testing.assert_array_equal(w.view.renderer.scene.skel.xzx, w.pose)  # the same pose, now a picture
+    finally:
+        w.close()
+
+
+def test_live_views_import_no_vtk():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, kinlab as kl; r = kl.demo_rig('character'); "
+        "ws = [kl.PoseWidget(r), kl.TimelineWidget(kl.demo_rig('robot-arm')), kl.IKWidget(r), "
+        "kl.WeightsWidget(kl.demo_rig('finger'))]; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('pyvista', 'vtk', 'vtkmodules')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

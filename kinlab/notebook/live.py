@@ -95,9 +95,12 @@ def skin_influences(W: Any, weight_index: np.ndarray, cap: int = MAX_INFLUENCES)
     k = int(min(max(-(-int(usable.sum(axis=1).max(initial=1)) // 4) * 4, 4), cap))
     order = np.argsort(np.where(usable, -W, np.inf), axis=1, kind="stable")[:, :k]
     keep = np.take_along_axis(usable, order, axis=1)
-    weights = np.where(keep, np.take_along_axis(W, order, axis=1), 0.0)
-    bones = np.where(keep, bone_of_column[order], 0)
-    return bones.astype(np.uint16), weights.astype(np.float32)
+    bones = np.zeros((len(W), k), np.uint16)  # k may exceed the number of columns: padded
+    weights = np.zeros((len(W), k), np.float32)
+    m = order.shape[1]
+    weights[:, :m] = np.where(keep, np.take_along_axis(W, order, axis=1), 0.0)
+    bones[:, :m] = np.where(keep, bone_of_column[order], 0)
+    return bones, weights
 
 
 def _f32(a: ArrayLike) -> bytes:
