@@ -1,12 +1,21 @@
-"""The notebooks in a real browser: JupyterLab (default settings) + Debian's chromium + Playwright.
+"""The notebooks in a real browser: JupyterLab (default settings) + Debian's chromium + Playwright,
+WebGL through SwiftShader (no GPU needed).
 
-For each notebook: open it, run all cells, check that no cell printed an error or to stderr, then
-press a key on the drive slider of every kinlab widget and check that its 3D picture changes and
-is not blank.  Latencies (key press -> new picture loaded) are written to the JSON file
-``$KINLAB_BROWSER_RESULTS`` when that is set (benchmarks/bench_widgets.py sets it).
+One JupyterLab server for all notebooks.  For each: open it at 1280x1000 with the file browser
+open, run all cells, check that no cell wrote to stderr and that no control lies beyond the
+notebook panel; then for every live 3D view check that it drew (not blank), that a mouse drag
+turns it, that each key press on its widget's drive slider draws a new frame
+(``data-kinlab-frame``), and that the bone matrices the browser uploaded equal kinlab's FK in
+the kernel.  IK views: a mouse drag of a goal moves the effector's tip to it (checked in the
+kernel).  Timelines: the clip plays in the browser.  In the tour, the mesh skinned on the GPU
+(read back) equals kinlab's LBS and DQS.
 
-Skips only when chromium truly cannot be had (no /usr/bin/chromium and no apt-get run by
-``.ci/run``); with ``KINLAB_REQUIRE_BROWSER=1`` (set by ``.ci/run``) a missing browser fails.
+Figures (latencies, playback rate) go to the JSON file ``$KINLAB_BROWSER_RESULTS`` when set
+(benchmarks/bench_widgets.py sets it).  Skips only when chromium truly cannot be had; with
+``KINLAB_REQUIRE_BROWSER=1`` (set by ``.ci/run``) a missing browser fails.
+
+``test_bundle_is_rebuilt_from_its_sources`` rebuilds the committed three.js bundle from js/ with
+npm and compares bytes (skipped without node; ``KINLAB_REQUIRE_NODE=1`` makes it required).
 """
 
 from __future__ import annotations
@@ -31,18 +40,20 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
-    "--disable-gpu",
+    "--use-angle=swiftshader",  # WebGL 2 in software: no GPU on CI machines
+    "--enable-unsafe-swiftshader",
     "--disable-background-networking",
     "--disable-component-update",
     "--no-first-run",
 ]
+VIEWPORT = {"width": 1280, "height": 1000}
 
 
-def _need(condition: bool, reason: str) -> None:
+def _need(condition: bool, reason: str, env: str = "KINLAB_REQUIRE_BROWSER") -> None:
     if condition:
         return
-    if os.environ.get("KINLAB_REQUIRE_BROWSER") == "1":
-        pytest.fail(f"{reason} (KINLAB_REQUIRE_BROWSER=1: the browser test must run here)")
+    if os.environ.get(env) == "1":
+        pytest.fail(f"{reason} ({env}=1: this test must run here)")
     pytest.skip(reason)
 
 
@@ -77,7 +88,8 @@ def lab(tmp_path_factory):
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", "--ServerApp.ip=127.0.0.1",
          f"--ServerApp.port={port}", f"--IdentityProvider.token={token}", f"--ServerApp.root_dir={work}",
          f"--LabApp.workspaces_dir={tmp / 'workspaces'}", "--LabApp.news_url=",
-         "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"]
+         "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
+         "--LabApp.expose_app_in_browser=True"]  # window.jupyterapp: the test runs code in the kernel
         + (["--allow-root"] if os.geteuid() == 0 else []),
         env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
     )  # fmt: skip
@@ -122,42 +134,74 @@ def browser_page(lab):
             executable_path=CHROMIUM,
             args=CHROMIUM_ARGS,
             headless=True,
-            viewport={"width": 1600, "height": 1000},
+            viewport=VIEWPORT,
         )
         try:
-            yield context.new_page()
+            page = context.new_page()
+            page.errors = []
+            page.on("pageerror", lambda e: page.errors.append(str(e)))
+            yield page
         finally:
             context.close()
 
 
-# In the page: the pixels of an <img> (is it blank? did it change?).
-_IMAGE_STATS = """img => {
-  const c = document.createElement('canvas'); c.width = img.naturalWidth; c.height = img.naturalHeight;
-  const g = c.getContext('2d'); g.drawImage(img, 0, 0);
-  const d = g.getImageData(0, 0, c.width, c.height).data;
-  let sum = 0, sq = 0, hash = 0;
-  for (let i = 0; i < d.length; i += 4) { const v = d[i] + d[i+1] + d[i+2]; sum += v; sq += v * v;
-    hash = (hash * 31 + v) | 0; }
-  const n = d.length / 4, mean = sum / n;
-  return {w: c.width, h: c.height, std: Math.sqrt(sq / n - mean * mean), hash: hash};
+# In the page: run code in the notebook's kernel, return what it printed (or its error).
+_KERNEL = """async (code) => {
+  const panel = window.jupyterapp.shell.currentWidget;
+  const future = panel.sessionContext.session.kernel.requestExecute({code, store_history: false});
+  let out = "";
+  future.onIOPub = (msg) => {
+    const t = msg.header.msg_type;
+    if (t === "stream") out += msg.content.text;
+    if (t === "error") out += `${msg.content.ename}: ${msg.content.evalue}`;
+  };
+  await future.done;
+  return out;
 }"""
 
-# In the page: press-to-picture latency.  Arms a watcher on the view's <img>; the key press time
-# is the keydown event's timestamp, the end is when the new picture has loaded.
-_ARM = """img => {
-  window.__kl = {key: null, load: null};
+# In the page: controls of kinlab widgets whose right edge lies beyond the notebook panel.
+_OVERFLOW = """() => {
+  const panel = document.querySelector('.jp-NotebookPanel:not(.lm-mod-hidden) .jp-WindowedPanel-outer')
+             || document.querySelector('.jp-NotebookPanel .jp-Notebook');
+  const right = panel.getBoundingClientRect().right;
+  const bad = [];
+  for (const el of document.querySelectorAll('.kinlab-widget .widget-inline-hbox, .kinlab-widget button, '
+                                             + '.kinlab-widget canvas, .kinlab-widget img, .kinlab-widget select')) {
+    const r = el.getBoundingClientRect();
+    if (r.width > 0 && r.right > right + 1) bad.push(`${el.className || el.tagName}: right ${r.right} > ${right}`);
+  }
+  return bad;
+}"""
+
+# In the page: arm a timer on a view: key press -> the view's frame counter changes.
+_ARM = """el => {
+  window.__kl = {key: null, frame: null, start: +el.dataset.kinlabFrame};
   document.addEventListener('keydown', e => { if (window.__kl.key === null) window.__kl.key = e.timeStamp; },
                             {capture: true, once: true});
-  const done = () => { if (window.__kl.load === null) window.__kl.load = performance.now(); };
-  new MutationObserver((m, obs) => {
-    obs.disconnect(); img.complete ? done() : img.addEventListener('load', done, {once: true}); })
-    .observe(img, {attributes: true, attributeFilter: ['src']});
+  new MutationObserver((m, obs) => { obs.disconnect(); window.__kl.frame = performance.now(); })
+    .observe(el, {attributes: true, attributeFilter: ['data-kinlab-frame']});
 }"""
+
+
+def _kernel(page, code: str) -> str:
+    return page.evaluate(_KERNEL, code)
+
+
+def _view(page, view_id: str, code: str) -> str:
+    """Run ``code`` in the kernel with ``view`` bound to the live view ``view_id``."""
+    prelude = (
+        "import json, numpy as np, kinlab as kl\n"
+        "from ipywidgets.widgets.widget import _instances\n"
+        f"view = _instances[{view_id!r}]\n"
+    )
+    out = _kernel(page, prelude + code)
+    assert "Error" not in out, out
+    return out.strip()
 
 
 def _run_all(page, lab, name: str) -> None:
     page.goto(f"{lab['url']}/lab/tree/{name}?token={lab['token']}&reset")
-    page.locator(".jp-Notebook").first.wait_for(timeout=60_000)
+    page.wait_for_function("() => window.jupyterapp && document.querySelector('.jp-Notebook')", timeout=60_000)
     deadline = time.monotonic() + 60
     while not page.locator(".jp-StatusBar-Widget:has-text('| Idle')").count():
         dialog = page.locator(".jp-Dialog")
@@ -166,8 +210,7 @@ def _run_all(page, lab, name: str) -> None:
         if time.monotonic() > deadline:
             pytest.fail(f"{name}: the kernel did not become idle in 60 s")
         time.sleep(0.3)
-    page.get_by_role("menuitem", name="Run", exact=True).click()
-    page.get_by_role("menuitem", name="Run All Cells", exact=True).click()
+    page.evaluate("() => window.jupyterapp.commands.execute('notebook:run-all-cells')")
     time.sleep(0.5)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -180,46 +223,157 @@ def _run_all(page, lab, name: str) -> None:
         pytest.fail(f"{name}: cells still running after 120 s")
 
 
+def _frame(view) -> int:
+    return int(view.get_attribute("data-kinlab-frame"))
+
+
+def _turns_under_a_drag(page, view, label: str) -> None:
+    before = view.evaluate("el => [el.kinlab.camera(), el.kinlab.pixelStats()]")
+    box = view.locator("canvas").bounding_box()
+    page.mouse.move(box["x"] + 0.3 * box["width"], box["y"] + 0.85 * box["height"])
+    page.mouse.down()
+    page.mouse.move(box["x"] + 0.6 * box["width"], box["y"] + 0.75 * box["height"], steps=6)
+    page.mouse.up()
+    after = view.evaluate("el => [el.kinlab.camera(), el.kinlab.pixelStats()]")
+    assert after[0] != before[0] and after[1]["hash"] != before[1]["hash"], f"{label}: a drag did not turn the view"
+    assert after[1]["std"] > 5, f"{label}: blank after turning ({after[1]})"
+    view.locator(".kinlab-reset").click()
+
+
+def _frames_per_key(page, widget, view, label: str) -> list[float]:
+    """Key presses on the drive slider: each draws a new frame; returns press -> frame ms."""
+    handle = widget.locator(".kinlab-drive .noUi-handle").first
+    latencies = []
+    for press in range(4):
+        handle.focus()
+        view.evaluate(_ARM)
+        page.keyboard.press("ArrowRight" if press % 2 == 0 else "ArrowLeft")
+        page.wait_for_function("() => window.__kl.frame !== null", timeout=30_000)
+        t = page.evaluate("() => window.__kl")
+        latencies.append(t["frame"] - t["key"])
+        time.sleep(0.05)
+    return latencies
+
+
+def _matrices_are_fk(page, view, label: str) -> None:
+    """What the browser uploaded: FK of the kernel's pose, or of the clip frame it shows."""
+    M, shown = view.evaluate("el => [el.kinlab.boneMatrices(), el.kinlab.shownFrame()]")
+    err = _view(
+        page,
+        view.get_attribute("data-kinlab-id"),
+        f"M = np.array({M}).reshape(-1, 4, 4).transpose(0, 2, 1)\n"
+        f"pose = view.skel.xzx if {shown} < 0 else view.clip_poses[{shown}]\n"
+        "print(float(np.abs(M - kl.forward_kinematics(view.skel, pose)).max()))",
+    )
+    assert float(err) < 1e-5, f"{label}: the browser's bone matrices differ from kinlab's FK by {err}"
+
+
+def _skinned_like_kinlab(page, widget, view, label: str) -> None:
+    """The GPU's skinned vertices (read back) equal kinlab's LBS, then DQS after pressing DQS."""
+    for method in ("lbs", "dqs"):
+        if method == "dqs":
+            frame = _frame(view)
+            widget.get_by_role("button", name="DQS", exact=True).click()
+            page.wait_for_function(f"el => +el.dataset.kinlabFrame > {frame}", arg=view.element_handle())
+        path = Path(os.environ.get("TMPDIR", "/tmp")) / f"kinlab-skinned-{os.getpid()}.json"
+        path.write_text(json.dumps(view.evaluate("el => el.kinlab.skinnedPositions()")))
+        err = _view(
+            page,
+            view.get_attribute("data-kinlab-id"),
+            f"P = np.array(json.load(open({str(path)!r})))\n"
+            f"print(float(np.abs(P - view.rig.deform(view.skel.xzx, method={method!r})).max()))",
+        )
+        path.unlink()
+        assert float(err) < 1e-4, f"{label}: the GPU's {method} differs from kinlab's by {err}"
+
+
+def _drag_goal(page, view, label: str) -> list[float]:
+    """Drag goal 0 with the mouse; the kernel's pose then puts the effector's tip on it."""
+    vid = view.get_attribute("data-kinlab-id")
+    before = json.loads(_view(page, vid, "print(json.dumps(kl.tips(view.skel, view._effectors).tolist()))"))
+    g = view.evaluate("el => el.kinlab.goalScreen(0)")
+    page.mouse.move(g["x"], g["y"])
+    page.mouse.down()
+    for i in range(1, 25):
+        page.mouse.move(g["x"] - 3 * i, g["y"] + 2 * i)
+        time.sleep(1 / 60)
+    page.mouse.up()
+    page.wait_for_function(
+        "el => el.kinlab.latencies().drag.length > 0 && el.kinlab.pendingDrags() === 0",
+        arg=view.element_handle(), timeout=30_000,
+    )  # fmt: skip
+    out = _view(
+        page,
+        vid,
+        "goals = np.frombuffer(view.goals, np.float32).reshape(-1, 3)\n"
+        f"before = np.linalg.norm(np.array({before})[0] - goals[0])\n"
+        "after = np.linalg.norm(kl.tips(view.skel, view._effectors)[0] - goals[0])\n"
+        "print(before, after)",
+    )
+    before_d, after_d = map(float, out.split())
+    assert before_d > 0.02, f"{label}: the drag did not move the goal ({before_d})"
+    assert after_d < 0.1 * before_d, f"{label}: the tip did not follow the goal ({before_d} -> {after_d})"
+    return view.evaluate("el => el.kinlab.latencies().drag")
+
+
+def _plays(page, widget, view, label: str) -> float:
+    """Press play: the browser plays the baked clip by itself; returns frames per second."""
+    play = widget.get_by_role("button", name="play", exact=True)
+    play.click()
+    time.sleep(2.0)
+    stats = view.evaluate("el => el.kinlab.playStats()")
+    play.click()
+    fps = 1000 * stats["frames"] / (stats["now"] - stats["started"])
+    assert stats["frames"] >= 10, f"{label}: the clip did not play ({stats})"
+    return fps
+
+
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_in_browser(browser_page, lab, notebook):
     page, name = browser_page, notebook.name
+    page.errors.clear()
     _run_all(page, lab, name)
-    if os.environ.get("KINLAB_BROWSER_SHOTS"):
-        page.screenshot(path=os.path.join(os.environ["KINLAB_BROWSER_SHOTS"], f"{notebook.stem}.png"), full_page=True)
+    shots = os.environ.get("KINLAB_BROWSER_SHOTS")
+    if shots:
+        page.screenshot(path=os.path.join(shots, f"{notebook.stem}.png"))
     errors = page.locator("[data-mime-type='application/vnd.jupyter.stderr']")
     assert errors.count() == 0, f"{name}: a cell wrote to stderr:\n" + "\n---\n".join(errors.all_inner_texts())[:4000]
     failed = page.locator(".kinlab-widget .kinlab-error")
     assert failed.count() == 0, f"{name}: a widget reported an error: {failed.all_inner_texts()}"
     widgets = page.locator(".kinlab-widget")
+    page.wait_for_function(
+        "n => document.querySelectorAll('.kinlab-widget .kinlab-live[data-kinlab-frame]').length >= n"
+        " && [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)",
+        arg=widgets.count(), timeout=60_000,
+    )  # fmt: skip
     results = []
     for i in range(widgets.count()):
         widget = widgets.nth(i)
-        widget.scroll_into_view_if_needed()
-        img = widget.locator("img.kinlab-view").first
-        img.wait_for(timeout=30_000)
-        page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=img.element_handle(), timeout=30_000)
-        before = img.evaluate(_IMAGE_STATS)
-        assert before["std"] > 5, f"{name} widget {i}: the first picture is blank ({before})"
-        handle = widget.locator(".kinlab-drive .noUi-handle").first
-        latencies = []
-        for press in range(4):
-            handle.focus()
-            img.evaluate(_ARM)
-            page.keyboard.press("ArrowRight" if press % 2 == 0 else "ArrowLeft")
-            page.wait_for_function("() => window.__kl.load !== null", timeout=30_000)
-            t = page.evaluate("() => window.__kl")
-            latencies.append(t["load"] - t["key"])
-            if press == 0:
-                after = img.evaluate(_IMAGE_STATS)
-                assert after["hash"] != before["hash"], f"{name} widget {i}: the picture did not change"
-                assert after["std"] > 5, f"{name} widget {i}: the new picture is blank ({after})"
-            time.sleep(0.1)
-        results.append({"notebook": notebook.stem, "widget": i, "latency_ms": sorted(latencies)})
-        if os.environ.get("KINLAB_BROWSER_SHOTS"):
-            widget.screenshot(path=os.path.join(os.environ["KINLAB_BROWSER_SHOTS"], f"{notebook.stem}-widget{i}.png"))
+        widget.evaluate("el => el.scrollIntoView({block: 'start'})")  # the notebook lays out lazily
+        time.sleep(0.3)
+        label = f"{name} widget {i}"
+        overflow = page.evaluate(_OVERFLOW)
+        assert not overflow, f"{label}: controls beyond the notebook panel at 1280 px: {overflow[:5]}"
+        views = widget.locator(".kinlab-live")
+        for j in range(views.count()):
+            stats = views.nth(j).evaluate("el => el.kinlab.pixelStats()")
+            assert stats["std"] > 5, f"{label} view {j}: blank ({stats})"
+        view = views.first
+        _turns_under_a_drag(page, view, label)
+        result = {"notebook": notebook.stem, "widget": i, "key_to_frame_ms": _frames_per_key(page, widget, view, label)}
+        _matrices_are_fk(page, view, label)
+        if view.evaluate("el => el.kinlab.draggable()"):
+            result["drag_to_pose_ms"] = _drag_goal(page, view, label)
+        if widget.get_by_role("button", name="play", exact=True).count():
+            result["playback_fps"] = _plays(page, widget, view, label)
+        if notebook.stem.startswith("00") and i == 0:
+            _skinned_like_kinlab(page, widget, view, label)
+        results.append(result)
+        if shots:
+            widget.screenshot(path=os.path.join(shots, f"{notebook.stem}-widget{i}.png"))
+    assert not page.errors, f"{name}: errors in the page: {page.errors[:3]}"
     _record(results)
-    page.get_by_role("menuitem", name="Kernel", exact=True).click()
-    page.get_by_role("menuitem", name="Shut Down Kernel", exact=True).click()
+    page.evaluate("() => window.jupyterapp.commands.execute('kernelmenu:shutdown')")
 
 
 def _record(results: list[dict]) -> None:
@@ -228,6 +382,21 @@ def _record(results: list[dict]) -> None:
     out = Path(os.environ["KINLAB_BROWSER_RESULTS"])
     old = json.loads(out.read_text()) if out.exists() else {}
     for r in results:
-        old[f"{r['notebook']}#{r['widget']}"] = r["latency_ms"]
+        old[f"{r['notebook']}#{r['widget']}"] = r
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+
+
+def test_bundle_is_rebuilt_from_its_sources(tmp_path):
+    """The committed kinlab/notebook/static/*.js are what js/ builds (npm ci: the lockfile's
+    versions; esbuild's output is deterministic)."""
+    npm, node = shutil.which("npm"), shutil.which("node")
+    _need(bool(npm and node), "node and npm are needed to rebuild the bundle", env="KINLAB_REQUIRE_NODE")
+    src = tmp_path / "js"
+    shutil.copytree(ROOT / "js", src, ignore=shutil.ignore_patterns("node_modules"))
+    subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=src, check=True, capture_output=True, timeout=300)
+    out = tmp_path / "out"
+    subprocess.run([node, "build.mjs", str(out)], cwd=src, check=True, capture_output=True, timeout=120)
+    static = ROOT / "kinlab" / "notebook" / "static"
+    for name in ("live.js", "loader.js"):
+        assert (out / name).read_bytes() == (static / name).read_bytes(), f"{name} differs from js/: run npm run build"

@@ -184,7 +184,7 @@ class View {
     el.classList.add("kinlab-live");
     el.dataset.kinlabFrame = "0";
     el.dataset.kinlabId = model.get("view_id");
-    el.style.width = "100%";
+    el.style.cssText += "display:block;width:100%;min-width:0;flex:1 1 100%;box-sizing:border-box;";
 
     this.box = document.createElement("div");
     this.box.style.cssText = "position:relative;width:100%;line-height:0;";
@@ -238,7 +238,7 @@ class View {
     this.buildMesh();
     this.buildSkeleton();
     this.buildMarkers();
-    this.setMatrices(f32(model.get("matrices")));
+    this.showPose();
     this.setGoals();
     this.setPaths();
     this.setColors();
@@ -373,6 +373,11 @@ class View {
     this.requestRender();
   }
 
+  showPose() {
+    this.setMatrices(f32(this.model.get("matrices")));
+    this.shown = -1; // the kernel's pose, not a clip frame
+  }
+
   transform(P) {
     // P: (n, 3) rest-space points, one per bone -> posed by that bone's matrix
     const out = new Float32Array(P.length);
@@ -489,6 +494,7 @@ class View {
     }
     const size = 16 * this.n;
     this.setMatrices(this.clipData.M.subarray(size * i, size * (i + 1)));
+    this.shown = i;
     this.setCaption(clip.captions ? clip.captions[i] : "");
   }
 
@@ -649,7 +655,7 @@ class View {
     const m = this.model;
     const handlers = {
       "change:matrices": () => {
-        if (m.get("source") === "pose") this.setMatrices(f32(m.get("matrices")));
+        if (m.get("source") === "pose") this.showPose();
       },
       "change:goals": () => this.setGoals(),
       "change:colors": () => this.setColors(),
@@ -673,7 +679,7 @@ class View {
         if (m.get("source") === "clip") this.showClipAt(m.get("time"));
         else {
           this.setCaption("");
-          this.setMatrices(f32(m.get("matrices")));
+          this.showPose();
         }
       },
       "change:time": () => {
@@ -727,7 +733,16 @@ class View {
   resize() {
     if (!this.renderer) return;
     const [w, h] = this.model.get("size");
-    const width = Math.max(Math.min(this.el.clientWidth || w, w), 50);
+    // the width the cell gives us: measured on the parent, so the canvas's own size can never
+    // feed back into it (no layout loop); 0 while the cell is not laid out (keep the last size)
+    const parent = this.el.parentElement;
+    if (parent && parent !== this.observed) {
+      this.resizer.observe(parent); // attached only after render: watch the parent from then on
+      this.observed = parent;
+    }
+    const room = parent ? parent.clientWidth : this.el.clientWidth;
+    if (!room && this.aspect) return;
+    const width = Math.max(Math.min(room || w, w), 120);
     const height = Math.round((width * h) / w);
     this.aspect = w / h;
     this.box.style.maxWidth = `${w}px`;
@@ -777,6 +792,9 @@ class View {
   api() {
     return {
       frame: () => this.frame,
+      draggable: () => Boolean(this.model.get("draggable") && this.goals && this.goalSpheres.visible),
+      pendingDrags: () => this.dragSent.size,
+      shownFrame: () => this.shown,
       boneMatrices: () => Array.from(this.boneData.subarray(0, 16 * this.n)),
       method: () => this.uniforms.klMethod.value,
       camera: () => this.camera.position.toArray(),

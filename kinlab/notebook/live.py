@@ -179,6 +179,7 @@ class LiveView(anywidget.AnyWidget):
         self._lock = threading.RLock()  # updates come from comm threads and solver threads alike
         self._effectors = as_index_array(rig.ik_bones if effectors is None else effectors, "effectors", n)
         self._paths = as_index_array(list(paths), "paths", n)
+        self.clip_poses = np.zeros((0, n, 3))  # (F, n, 3) degrees: the poses of the clip last baked
         self._coloring, self._bone = "skin", 0
         self._shading, self._opacity = shading, 1.0 if opacity is None else float(opacity)
         self._has_mesh = mesh and rig.vertices is not None and rig.faces is not None
@@ -346,6 +347,7 @@ class LiveView(anywidget.AnyWidget):
         if captions is not None:
             clip["captions"] = [str(c) for c in captions]
         with self._lock, self.hold_sync():
+            self.clip_poses = poses
             self.clip = clip
             self.source = "clip"
 
