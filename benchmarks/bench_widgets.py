@@ -1,10 +1,14 @@
-"""Widget latency: slider change -> new picture, in the kernel and in a real browser.
+"""The live 3D views in a real browser: JupyterLab + Debian's chromium (WebGL via SwiftShader).
 
-    python benchmarks/bench_widgets.py            # kernel figures (20k-vertex skinned mesh, 800x600)
-    python benchmarks/bench_widgets.py --browser  # also run tests/test_browser.py and summarise it
+    python benchmarks/bench_widgets.py            # a benchmark notebook, driven like a student would
+    python benchmarks/bench_widgets.py --browser  # also the course notebooks (tests/test_browser.py)
 
-Prints Markdown for benchmarks/RESULTS.md.  Baselines measured in the same run: an empty scene
-(the fixed cost of a render + read-back + JPEG) and the same mesh at 400x300.
+Measures, in one JupyterLab session: slider key press -> new frame drawn (live view; the kernel-
+rendered JPEG picture of the same rig measured in the same run as the baseline), mouse drag of an
+IK goal -> solved pose drawn (robot arm, character), playback rate of the character's clip, a
+60 Hz pose stream from the kernel (fraction delivered), the kernel's resident memory with four
+live views (against the same kernel before any view), and how much a saved notebook grows per
+view.  Prints Markdown for benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -18,103 +22,205 @@ import tempfile
 import time
 from pathlib import Path
 
+import nbformat
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-import kinlab as kl  # noqa: E402
-from kinlab.rigs.demo import tube_mesh  # noqa: E402
+from test_browser import chromium_page, jupyter_lab, kernel, run_all  # noqa: E402
+
+CELLS = [
+    "import os, numpy as np, kinlab as kl\n"
+    "def rss_mb():\n"
+    "    return int(open('/proc/self/status').read().split('VmRSS:')[1].split()[0]) / 1024\n"
+    "before = rss_mb()",
+    "character, arm = kl.demo_rig('character'), kl.demo_rig('robot-arm')\n"
+    "pose = kl.PoseWidget(character, coloring='weights')\npose",
+    "timeline = kl.TimelineWidget(character)\ntimeline",
+    "ik_arm = kl.IKWidget(arm)\nik_arm",
+    "ik_character = kl.IKWidget(character)\nik_character",
+    "import gc; gc.collect(); live4 = rss_mb()  # the kernel holding four live views",
+    "picture = kl.PoseWidget(character, coloring='weights', backend='pyvista')\npicture",
+]
+
+# In the page: arm a timer: key press -> the live view's next frame, or the picture's next load.
+_ARM = """([el, kind]) => {
+  window.__kl = {key: null, done: null};
+  document.addEventListener('keydown', e => { if (window.__kl.key === null) window.__kl.key = e.timeStamp; },
+                            {capture: true, once: true});
+  const done = () => { if (window.__kl.done === null) window.__kl.done = performance.now(); };
+  if (kind === 'live') new MutationObserver((m, o) => { o.disconnect(); done(); })
+    .observe(el, {attributes: true, attributeFilter: ['data-kinlab-frame']});
+  else new MutationObserver((m, o) => { o.disconnect(); el.complete ? done() : el.addEventListener('load', done,
+                                                                                                  {once: true}); })
+    .observe(el, {attributes: true, attributeFilter: ['src']});
+}"""
 
 
-def big_finger(n_around: int = 100, n_along: int = 200) -> kl.Rig:
-    """The finger rig with a 20 002-vertex tube and envelope weights."""
-    rig = kl.demo_rig("finger")
-    V, F = tube_mesh([0, 0, 0], [1.0, 0, 0], 0.08, n_around=n_around, n_along=n_along, taper=0.6)
-    W = kl.automatic_weights(V, F, rig.skeleton, method="envelope")
-    return kl.Rig(rig.skeleton, V, F, W, rig.animation, ik_bones=[3], name="finger-20k")
-
-
-def stats(ms: list[float]) -> str:
-    a = np.array(ms)
-    return f"median {np.median(a):.1f} ms, p90 {np.percentile(a, 90):.1f} ms (n = {a.size})"
-
-
-def kernel(rig: kl.Rig, size: tuple[int, int], n: int = 40) -> dict[str, list[float]]:
-    """Slider set -> picture in the Image widget, one change at a time (each waited for)."""
-    w = kl.PoseWidget(rig, size=size)
-    try:
-        w.wait()
-        slider = next(s for s in w.sliders if not s.disabled)
-        values = np.linspace(slider.min, slider.max, n)
-        total = []
-        for v in values:
-            t0 = time.perf_counter()
-            slider.value = float(v)
-            w.wait()
-            total.append(1000 * (time.perf_counter() - t0))
-        # the parts, on a Scene of the same rig and size (same thread)
-        parts = {"skinning + normals": [], "render + read-back": [], "JPEG encode": []}
-        scene = kl.viz.Scene(rig, window_size=size, cell_owned=False)
-        poses = rig.animation.sample(np.linspace(0, 2, n))
-        from io import BytesIO
-
-        from PIL import Image
-
-        for pose in poses:
-            t0 = time.perf_counter()
-            scene.update(pose)
-            t1 = time.perf_counter()
-            img = scene.image()
-            t2 = time.perf_counter()
-            Image.fromarray(img).save(BytesIO(), format="JPEG", quality=85)
-            t3 = time.perf_counter()
-            parts["skinning + normals"].append(1000 * (t1 - t0))
-            parts["render + read-back"].append(1000 * (t2 - t1))
-            parts["JPEG encode"].append(1000 * (t3 - t2))
-        scene.close()
-        return {"slider -> picture": total, **parts}
-    finally:
-        w.close()
-
-
-def empty_scene(size: tuple[int, int], n: int = 40) -> list[float]:
-    rig = kl.Rig(kl.demo_rig("finger").skeleton, name="bones only")
-    with kl.viz.Scene(rig, window_size=size, skeleton=False, cell_owned=False) as scene:
-        out = []
-        for _ in range(n):
-            t0 = time.perf_counter()
-            scene.encode("jpeg")
-            out.append(1000 * (time.perf_counter() - t0))
+def _presses(page, index: int, kind: str, n: int = 30) -> list[float]:
+    """Key presses on widget ``index``'s drive slider: press -> frame drawn (or picture loaded), ms."""
+    widget = page.locator(".kinlab-widget").nth(index)
+    widget.evaluate("el => el.scrollIntoView({block: 'start'})")
+    time.sleep(0.3)
+    target = widget.locator(".kinlab-live" if kind == "live" else "img.kinlab-view").first
+    handle = widget.locator(".kinlab-drive .noUi-handle").first
+    out = []
+    for i in range(n):
+        handle.focus()
+        page.evaluate(_ARM, [target.element_handle(), kind])
+        page.keyboard.press("ArrowRight" if i % 2 == 0 else "ArrowLeft")
+        page.wait_for_function("() => window.__kl.done !== null", timeout=30_000)
+        t = page.evaluate("() => window.__kl")
+        out.append(t["done"] - t["key"])
+        time.sleep(0.06)
     return out
 
 
-def browser() -> dict[str, list[float]]:
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "latency.json"
-        env = dict(os.environ, KINLAB_BROWSER_RESULTS=str(out))
-        subprocess.run(
-            [sys.executable, "-m", "pytest", "-q", str(ROOT / "tests" / "test_browser.py")], env=env, check=True
-        )
-        return json.loads(out.read_text())
+def _view(page, index: int):
+    return page.locator(".kinlab-widget").nth(index).locator(".kinlab-live").first
+
+
+def _drag(page, index: int, steps: int = 60) -> list[float]:
+    """A mouse drag of goal 0 of widget ``index`` at ~60 Hz; drag event -> solved pose drawn, ms."""
+    view = _view(page, index)
+    view.evaluate("el => el.scrollIntoView({block: 'start'})")
+    time.sleep(0.3)
+    g = view.evaluate("el => el.kinlab.goalScreen(0)")
+    page.mouse.move(g["x"], g["y"])
+    page.mouse.down()
+    for i in range(1, steps + 1):
+        angle = 2 * np.pi * i / steps
+        page.mouse.move(g["x"] + 40 * np.sin(angle), g["y"] + 25 * (1 - np.cos(angle)))
+        time.sleep(1 / 60)
+    page.mouse.up()
+    time.sleep(1.0)
+    return view.evaluate("el => el.kinlab.latencies().drag")
+
+
+def _playback(page, index: int, seconds: float = 4.0) -> dict:
+    widget = page.locator(".kinlab-widget").nth(index)
+    widget.evaluate("el => el.scrollIntoView({block: 'start'})")
+    play = widget.locator(".kinlab-play")
+    play.click()
+    time.sleep(seconds)
+    stats = _view(page, index).evaluate("el => el.kinlab.playStats()")
+    play.click()
+    return {"frames": stats["frames"], "fps": 1000 * stats["frames"] / (stats["now"] - stats["started"])}
+
+
+_EMPTY_LOOP = """async (seconds) => {
+  // the display-rate ceiling here: a WebGL canvas of the view's size, cleared every animation frame
+  const c = document.createElement('canvas'); c.width = 800; c.height = 600; document.body.appendChild(c);
+  const gl = c.getContext('webgl2'); let n = 0; const t0 = performance.now();
+  await new Promise(done => { const step = (t) => { gl.clearColor(n % 2, 0.5, 0.5, 1); gl.clear(gl.COLOR_BUFFER_BIT);
+    n++; if (t - t0 < 1000 * seconds) requestAnimationFrame(step); else done(); }; requestAnimationFrame(step); });
+  c.remove(); return 1000 * n / (performance.now() - t0);
+}"""
+
+
+def _stream(page, index: int, n: int = 300) -> dict:
+    """The kernel sends n poses at 60 Hz to the view of widget ``index``; how many arrive."""
+    view = _view(page, index)
+    before = view.evaluate("el => el.kinlab.received()")
+    kernel(
+        page,
+        "import time\nv = pose.view\nskel = character.skeleton\n"
+        "t0 = time.perf_counter()\n"
+        f"for i in range({n}):\n"
+        "    a = np.zeros((skel.n_bones, 3)); a[:, 1] = 20 * np.sin(i / 10)\n"
+        "    v.update(a)\n"
+        "    time.sleep(max(0.0, t0 + (i + 1) / 60 - time.perf_counter()))\n",
+    )
+    time.sleep(1.5)
+    got = view.evaluate("el => el.kinlab.received()") - before
+    return {"sent": n, "received": got}
+
+
+def _saved_growth(tmp: Path) -> dict:
+    """Notebook size with widget state saved (nbclient, as 'save widget state'): 1 vs 4 views."""
+    from nbclient import NotebookClient
+
+    sizes = {}
+    for k in (1, 4):
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_code_cell("import kinlab as kl\nr = kl.demo_rig('character')")]
+        nb.cells += [nbformat.v4.new_code_cell("kl.PoseWidget(r)") for _ in range(k)]
+        NotebookClient(nb, timeout=120, kernel_name="python3", store_widget_state=True).execute()
+        path = tmp / f"saved{k}.ipynb"
+        nbformat.write(nb, path)
+        sizes[k] = path.stat().st_size
+    bundle = (ROOT / "kinlab" / "notebook" / "static" / "live.js").stat().st_size
+    return {"1 view": sizes[1], "4 views": sizes[4], "per view": (sizes[4] - sizes[1]) / 3, "bundle": bundle}
+
+
+def stats(ms: list[float]) -> str:
+    a = np.array(ms, float)
+    return f"median {np.median(a):.0f} ms, p90 {np.percentile(a, 90):.0f} ms (n = {a.size})"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--browser", action="store_true", help="also measure in chromium via tests/test_browser.py")
+    parser.add_argument("--browser", action="store_true", help="also run tests/test_browser.py and summarise it")
     args = parser.parse_args()
-    rig = big_finger()
-    print(f"mesh: {len(rig.vertices)} vertices, {len(rig.faces)} faces, {rig.skeleton.n_bones} bones (LBS, smooth)\n")
-    print("| measured | 800x600 | 400x300 |\n| --- | --- | --- |")
-    big, small = kernel(rig, (800, 600)), kernel(rig, (400, 300))
-    for key in big:
-        print(f"| {key} | {stats(big[key])} | {stats(small[key])} |")
-    base = [stats(empty_scene(size)) for size in ((800, 600), (400, 300))]
-    print(f"| baseline: empty scene, render + JPEG | {base[0]} | {base[1]} |")
+    load = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        nb = nbformat.v4.new_notebook()
+        nb.cells = [nbformat.v4.new_code_cell(c) for c in CELLS]
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nbformat.write(nb, tmp / "bench.ipynb")
+        (tmp / "lab").mkdir()
+        with jupyter_lab(tmp / "lab", [tmp / "bench.ipynb"]) as lab, chromium_page(tmp / "lab") as page:
+            run_all(page, lab, "bench.ipynb")
+            page.wait_for_function(
+                "() => [...document.querySelectorAll('.kinlab-live')].length >= 4 &&"
+                " [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)",
+                timeout=60_000,
+            )
+            rss = kernel(page, "print(before, live4, rss_mb())").split()
+            draw = [_view(page, i).evaluate("el => el.kinlab.drawTime(20)") for i in range(4)]
+            slider_live = _presses(page, 0, "live")
+            slider_pictures = _presses(page, 4, "pictures")
+            drag_arm, drag_character = _drag(page, 2), _drag(page, 3)
+            play = _playback(page, 1)
+            ceiling = page.evaluate(_EMPTY_LOOP, 3.0)
+            stream = _stream(page, 0)
+            assert not page.errors, page.errors
+        saved = _saved_growth(tmp)
+    print(f"load average during the run: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (2 cores, shared)\n")
+    print("| measured (headless chromium, SwiftShader WebGL) | result | target |\n| --- | --- | --- |")
+    print(f"| slider -> frame drawn, live view (character, 800x600) | {stats(slider_live)} | ≤ 50 ms |")
+    print(f"| baseline: slider -> JPEG picture loaded (same rig, pyvista backend) | {stats(slider_pictures)} | |")
+    ratio = np.median(slider_pictures) / np.median(slider_live)
+    print(f"| ratio picture / live (medians) | {ratio:.1f}x | |")
+    print(f"| drag goal -> IK pose drawn, robot arm | {stats(drag_arm)} | ≤ 80 ms |")
+    print(f"| drag goal -> IK pose drawn, character (two hands) | {stats(drag_character)} | ≤ 80 ms |")
+    print(f"| playback, character clip | {play['fps']:.0f} frames/s ({play['frames']} frames) | ≥ 50 fps |")
+    print(f"| baseline: an empty 800x600 WebGL canvas cleared each animation frame | {ceiling:.0f} frames/s | |")
+    print(f"| draw one frame (pose, 800x600), per view | {', '.join(f'{d:.1f}' for d in draw)} ms | |")
+    delivered = stream["received"] / stream["sent"]
+    print(f"| 60 Hz pose stream from the kernel | {stream['received']}/{stream['sent']} ({delivered:.0%}) | ≥ 95% |")
+    print(f"| kernel RSS with four live views (imports, rigs, widgets) | {float(rss[1]):.0f} MB | ≤ 150 MB |")
+    print(f"| baseline: the same kernel before any view; after one more pyvista picture view | {float(rss[0]):.0f} MB; "
+          f"{float(rss[2]):.0f} MB | |")  # fmt: skip
+    print(
+        f"| saved notebook with widget state: 1 view, 4 views, growth per view | {saved['1 view'] / 1e3:.0f} kB, "
+        f"{saved['4 views'] / 1e3:.0f} kB, {saved['per view'] / 1e3:.0f} kB (bundle {saved['bundle'] / 1e3:.0f} kB) "
+        "| < bundle |"
+    )
     if args.browser:
-        print("\n| notebook#widget | key press -> new picture loaded in chromium |\n| --- | --- |")
-        for key, ms in sorted(browser().items()):
-            print(f"| {key} | {stats(ms)} |")
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "browser.json"
+            env = dict(os.environ, KINLAB_BROWSER_RESULTS=str(out))
+            test = str(ROOT / "tests" / "test_browser.py")
+            subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", test], env=env, check=True)
+            print("\n| notebook#widget | key press -> frame | drag -> pose | playback |\n| --- | --- | --- | --- |")
+            for key, r in sorted(json.loads(out.read_text()).items()):
+                drag = stats(r["drag_to_pose_ms"]) if "drag_to_pose_ms" in r else ""
+                fps = f"{r['playback_fps']:.0f} fps" if "playback_fps" in r else ""
+                print(f"| {key} | {stats(r['key_to_frame_ms'])} | {drag} | {fps} |")
 
 
 if __name__ == "__main__":

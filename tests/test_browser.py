@@ -20,6 +20,7 @@ npm and compares bytes (skipped without node; ``KINLAB_REQUIRE_NODE=1`` makes it
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -65,17 +66,23 @@ def _free_port() -> int:
 
 @pytest.fixture(scope="module")
 def lab(tmp_path_factory):
-    """A JupyterLab server on 127.0.0.1 with a token and private config/runtime dirs; killed by PID."""
     _need(os.path.exists(CHROMIUM), f"chromium not found at {CHROMIUM} (apt-get install -y chromium)")
     try:
         import playwright.sync_api  # noqa: F401
     except ImportError:
         _need(False, "playwright is not installed (it is in the dev extra)")
     pytest.importorskip("jupyterlab")
-    tmp = tmp_path_factory.mktemp("lab")
+    with jupyter_lab(tmp_path_factory.mktemp("lab"), NOTEBOOKS) as server:
+        yield server
+
+
+@contextlib.contextmanager
+def jupyter_lab(tmp: Path, notebooks: list[Path]):
+    """A JupyterLab server on 127.0.0.1 serving copies of ``notebooks``, with a token and private
+    config/runtime dirs; killed by PID on the way out."""
     work = tmp / "notebooks"
     work.mkdir()
-    for nb in NOTEBOOKS:  # a copy: the browser saves what it runs
+    for nb in notebooks:  # a copy: the browser saves what it runs
         shutil.copy(nb, work / nb.name)
     dirs = {k: tmp / k.lower() for k in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR", "IPYTHONDIR")}
     for d in dirs.values():
@@ -102,7 +109,8 @@ def lab(tmp_path_factory):
                 break
             except OSError:
                 if server.poll() is not None or time.monotonic() > deadline:
-                    pytest.fail(f"jupyter lab did not start: {(tmp / 'server.log').read_text()[-3000:]}")
+                    log_text = (tmp / "server.log").read_text()[-3000:]
+                    raise RuntimeError(f"jupyter lab did not start: {log_text}") from None
                 time.sleep(0.3)
         yield {"url": url, "token": token, "tmp": tmp}
     finally:
@@ -126,16 +134,20 @@ def _stop(server: subprocess.Popen) -> None:
 
 @pytest.fixture(scope="module")
 def browser_page(lab):
+    with chromium_page(lab["tmp"]) as page:
+        yield page
+
+
+@contextlib.contextmanager
+def chromium_page(tmp: Path):
+    """A page of Debian's chromium at 1280x1000 (page.errors collects the page's errors)."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
         context = p.chromium.launch_persistent_context(
-            str(lab["tmp"] / "chromium-profile"),
-            executable_path=CHROMIUM,
-            args=CHROMIUM_ARGS,
-            headless=True,
+            str(tmp / "chromium-profile"), executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True,
             viewport=VIEWPORT,
-        )
+        )  # fmt: skip
         try:
             page = context.new_page()
             page.errors = []
@@ -183,7 +195,8 @@ _ARM = """el => {
 }"""
 
 
-def _kernel(page, code: str) -> str:
+def kernel(page, code: str) -> str:
+    """Run ``code`` in the open notebook's kernel; what it printed (or its error)."""
     return page.evaluate(_KERNEL, code)
 
 
@@ -194,12 +207,13 @@ def _view(page, view_id: str, code: str) -> str:
         "from ipywidgets.widgets.widget import _instances\n"
         f"view = _instances[{view_id!r}]\n"
     )
-    out = _kernel(page, prelude + code)
+    out = kernel(page, prelude + code)
     assert "Error" not in out, out
     return out.strip()
 
 
-def _run_all(page, lab, name: str) -> None:
+def run_all(page, lab, name: str) -> None:
+    """Open notebook ``name`` in JupyterLab, run all its cells, wait until the kernel is idle."""
     page.goto(f"{lab['url']}/lab/tree/{name}?token={lab['token']}&reset")
     page.wait_for_function("() => window.jupyterapp && document.querySelector('.jp-Notebook')", timeout=60_000)
     deadline = time.monotonic() + 60
@@ -208,7 +222,7 @@ def _run_all(page, lab, name: str) -> None:
         if dialog.count():  # a fresh profile may ask which kernel to start: the notebook's own
             dialog.get_by_role("button", name="Select", exact=True).click()
         if time.monotonic() > deadline:
-            pytest.fail(f"{name}: the kernel did not become idle in 60 s")
+            raise AssertionError(f"{name}: the kernel did not become idle in 60 s")
         time.sleep(0.3)
     page.evaluate("() => window.jupyterapp.commands.execute('notebook:run-all-cells')")
     time.sleep(0.5)
@@ -220,7 +234,7 @@ def _run_all(page, lab, name: str) -> None:
             break
         time.sleep(0.5)
     else:
-        pytest.fail(f"{name}: cells still running after 120 s")
+        raise AssertionError(f"{name}: cells still running after 120 s")
 
 
 def _frame(view) -> int:
@@ -318,7 +332,7 @@ def _drag_goal(page, view, label: str) -> list[float]:
 
 def _plays(page, widget, view, label: str) -> float:
     """Press play: the browser plays the baked clip by itself; returns frames per second."""
-    play = widget.get_by_role("button", name="play", exact=True)
+    play = widget.locator(".kinlab-play")
     play.click()
     time.sleep(2.0)
     stats = view.evaluate("el => el.kinlab.playStats()")
@@ -332,7 +346,7 @@ def _plays(page, widget, view, label: str) -> float:
 def test_notebook_in_browser(browser_page, lab, notebook):
     page, name = browser_page, notebook.name
     page.errors.clear()
-    _run_all(page, lab, name)
+    run_all(page, lab, name)
     shots = os.environ.get("KINLAB_BROWSER_SHOTS")
     if shots:
         page.screenshot(path=os.path.join(shots, f"{notebook.stem}.png"))
@@ -364,7 +378,7 @@ def test_notebook_in_browser(browser_page, lab, notebook):
         _matrices_are_fk(page, view, label)
         if view.evaluate("el => el.kinlab.draggable()"):
             result["drag_to_pose_ms"] = _drag_goal(page, view, label)
-        if widget.get_by_role("button", name="play", exact=True).count():
+        if widget.locator(".kinlab-play").count():
             result["playback_fps"] = _plays(page, widget, view, label)
         if notebook.stem.startswith("00") and i == 0:
             _skinned_like_kinlab(page, widget, view, label)

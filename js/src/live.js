@@ -541,7 +541,7 @@ class View {
         this.showClipAt(t);
       }
       // the kernel (and a time slider linked in the browser) hear of the time now and then
-      if (done || now - this.play.lastSync > 125) {
+      if (done || now - this.play.lastSync > 250) {
         this.play.lastSync = now;
         this.ownTime = true;
         this.model.set("time", t);
@@ -655,6 +655,7 @@ class View {
     const m = this.model;
     const handlers = {
       "change:matrices": () => {
+        this.received = (this.received ?? 0) + 1; // poses that arrived (a stream's delivery rate)
         if (m.get("source") === "pose") this.showPose();
       },
       "change:goals": () => this.setGoals(),
@@ -794,6 +795,7 @@ class View {
       frame: () => this.frame,
       draggable: () => Boolean(this.model.get("draggable") && this.goals && this.goalSpheres.visible),
       pendingDrags: () => this.dragSent.size,
+      received: () => this.received ?? 0,
       shownFrame: () => this.shown,
       boneMatrices: () => Array.from(this.boneData.subarray(0, 16 * this.n)),
       method: () => this.uniforms.klMethod.value,

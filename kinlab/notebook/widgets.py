@@ -245,10 +245,11 @@ def _angle_slider(label: str) -> W.FloatSlider:
 def _limited(slider: W.FloatSlider, lo: float, hi: float, value: float) -> None:
     """Set a slider's range to a joint limit (clipped to ±180 degrees) and its value inside it."""
     lo, hi = max(float(lo), -180.0), min(float(hi), 180.0)
-    slider.min, slider.max = -180.0, 180.0  # widen first so that min <= max holds at every step
-    slider.value = float(np.clip(value, lo, hi))
-    slider.min, slider.max = lo, hi if hi > lo else lo + 1e-9
-    slider.disabled = bool(hi <= lo)
+    with slider.hold_sync():  # one message to the browser, not five
+        slider.min, slider.max = -180.0, 180.0  # widen first so that min <= max holds at every step
+        slider.value = float(np.clip(value, lo, hi))
+        slider.min, slider.max = lo, hi if hi > lo else lo + 1e-9
+        slider.disabled = bool(hi <= lo)
 
 
 class PoseWidget(_RigView):
@@ -359,6 +360,7 @@ class TimelineWidget(_RigView):
         if self.live:  # the browser plays the baked clip; the slider and the view are linked there
             self.play = W.ToggleButton(description="play", icon="play", value=False)
             self.play.layout.width = "90px"
+            self.play.add_class("kinlab-play")
             self._links = [W.jslink((self.time, "value"), (self.view, "time")),
                            W.jslink((self.play, "value"), (self.view, "playing"))]  # fmt: skip
         else:
