@@ -9,7 +9,7 @@ imported by ``import kinlab``; the names load on first use (``kl.Scene``, ``kl.P
 import importlib.util
 
 # What the notebook layer imports; `kinlab.__all__` lists the notebook names only where they load.
-REQUIRES = ("pyvista", "ipywidgets")
+REQUIRES = ("anywidget", "ipywidgets", "pyvista")
 
 
 def available() -> bool:
