@@ -138,8 +138,6 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     if dst.suffix.lower() not in writers:
         raise KinlabValueError(f"{dst}: can write {', '.join(writers)} files, not {dst.suffix or 'no suffix'}")
     rig = readers[src.suffix.lower()](src)
-    if dst.suffix.lower() == ".json" and src.suffix.lower() == ".bvh":
-        print("warning: the course's JSON has no root motion; the root translation is left out", file=sys.stderr)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         writers[dst.suffix.lower()](rig, dst)

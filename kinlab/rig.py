@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,14 +82,11 @@ class Rig:
     def copy(self) -> Rig:
         """An independent copy: its own pose, mesh, weights, animation and IK bones (the
         skeleton's read-only structure is shared)."""
-        new = object.__new__(Rig)
-        new.__dict__.update(self.__dict__)
+        new = object.__new__(type(self))  # subclasses (a motion-capture rig) stay what they are
+        rest = {k: v for k, v in self.__dict__.items() if k not in ("skeleton", "animation")}
+        new.__dict__.update(copy.deepcopy(rest))
         new.skeleton = self.skeleton.copy()
-        for name in ("vertices", "faces", "weights"):
-            value = getattr(self, name)
-            setattr(new, name, None if value is None else value.copy())
         new.animation = self.animation.copy()
-        new.ik_bones = list(self.ik_bones)
         return new
 
     __copy__ = copy

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -376,3 +378,15 @@ def test_rotation_to_euler_angles_rebuilds_the_rotation(angles, bend):
     np.testing.assert_allclose(kl.euler_angles_to_rotation(kl.rotation_to_euler_angles(R)), R, atol=1e-12)
     b = kl.rotation_to_euler_angles(R)
     assert (b[:, 1] >= 0).all() and (b[:, 1] <= 180).all() and (np.abs(b[:, [0, 2]]) <= 180).all()
+
+
+def test_write_rig_warns_that_the_course_json_drops_root_motion(tmp_path):
+    clip = kl.read_bvh(CLIP)
+    with pytest.warns(kl.KinlabWarning, match="no root motion"):
+        kl.write_rig(clip, tmp_path / "walk.json")
+    back = kl.read_rig(tmp_path / "walk.json")  # the angles survive
+    np.testing.assert_allclose(back.animation.sample(clip.frame_times), clip.animation.sample(clip.frame_times))
+    still = kl.demo_rig("finger")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        kl.write_rig(still, tmp_path / "finger.json")  # no root motion, no warning

@@ -148,3 +148,22 @@ def test_reprs_say_what_they_are():
         "4 vertices, 2 faces, weights; animation of 1 tracks, 2 keys; ik_bones [2, 3])"
     )
     assert "no mesh" in repr(kl.Rig(s))
+
+
+@pytest.mark.parametrize("how", ["copy.copy", "copy.deepcopy", "pickle", "method"])
+def test_a_motion_capture_rig_copies_as_itself_with_its_root_motion(how):
+    clip = kl.read_bvh(kl.DEMO_CLIP)
+    make = {
+        "copy.copy": copy.copy,
+        "copy.deepcopy": copy.deepcopy,
+        "pickle": lambda r: pickle.loads(pickle.dumps(r)),
+        "method": lambda r: r.copy(),
+    }[how]
+    dup = make(clip)
+    assert type(dup) is kl.MocapRig and dup.joints == clip.joints
+    np.testing.assert_array_equal(dup.root_translation, clip.root_translation)
+    np.testing.assert_array_equal(dup.frame_times, clip.frame_times)
+    dup.root_translation[0] += 1.0  # independent: the original keeps its root motion
+    assert not np.array_equal(dup.root_translation, clip.root_translation)
+    t = clip.frame_times[[0, 5]]
+    np.testing.assert_allclose(kl.posed_transforms(make(clip), t), kl.posed_transforms(clip, t))

@@ -16,16 +16,18 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..animation import Animation
-from ..errors import KinlabError, RigFileError
+from ..errors import KinlabError, KinlabWarning, RigFileError
 from ..rig import Rig
 from ..skeleton import Skeleton
 from ._atomic import atomic_write
+from .mocap import MocapRig
 
 __all__ = ["read_dmat", "read_mesh", "read_rig", "write_dmat", "write_mesh", "write_rig"]
 
@@ -282,8 +284,21 @@ def _read_weights(where: _Where, doc: dict, V: np.ndarray | None, skeleton: Skel
 
 
 def write_rig(rig: Rig, path: PathLike) -> None:
-    """Write ``rig`` as JSON, with its mesh (``.ply``) and weights (``.dmat``) beside it."""
+    """Write ``rig`` as JSON, with its mesh (``.ply``) and weights (``.dmat``) beside it.
+
+    The course's format has no root motion: a :class:`MocapRig` whose root travels is written
+    without it, with a ``KinlabWarning`` saying so.
+    """
     path = Path(path)
+    if isinstance(rig, MocapRig) and np.ptp(rig.root_translation, axis=0).any():
+        warnings.warn(
+            KinlabWarning(
+                f"{path.name}: the course's JSON has no root motion; the root translation of {rig.name!r} "
+                "(it travels by up to "
+                f"{np.abs(rig.root_translation - rig.root_translation[0]).max():.3g}) is left out"
+            ),
+            stacklevel=2,
+        )
     s = rig.skeleton
     doc: dict[str, Any] = {}
     if rig.vertices is not None:
