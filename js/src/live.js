@@ -27,6 +27,32 @@ const u32 = (dv) => typed(Uint32Array, dv);
 
 // -- skinning in the vertex shader ------------------------------------------------------------
 
+// The bone matrices (and dual quaternions): a uniform array of KL_BONES rows where the GPU allows
+// it, else a float texture.  Software WebGL waits for the frame in flight before it updates a
+// texture, which halves the frame rate of a playing clip; a uniform array goes with the draw.
+const BONE_GLSL = `
+#ifdef KL_BONES
+uniform vec4 klBones[4 * KL_BONES];  // the columns of T[i]
+uniform vec4 klDual[2 * KL_BONES];   // real and dual unit quaternion (x, y, z, w)
+mat4 klBone(int i) { return mat4(klBones[4 * i], klBones[4 * i + 1], klBones[4 * i + 2], klBones[4 * i + 3]); }
+vec4 klDualPart(int i, int part) { return klDual[2 * i + part]; }
+#else
+uniform highp sampler2D klBones;  // 4 texels per bone
+uniform highp sampler2D klDual;   // 2 texels per bone
+mat4 klBone(int i) {
+  return mat4(texelFetch(klBones, ivec2(0, i), 0), texelFetch(klBones, ivec2(1, i), 0),
+              texelFetch(klBones, ivec2(2, i), 0), texelFetch(klBones, ivec2(3, i), 0));
+}
+vec4 klDualPart(int i, int part) { return texelFetch(klDual, ivec2(part, i), 0); }
+#endif`;
+
+// The headlight shading of skinnedMaterial, for a colour and a view-space normal and position.
+const SHADE_GLSL = `
+vec3 klLit(vec3 color, vec3 N, vec3 mv) {
+  float d = abs(dot(normalize(N), normalize(-mv)));
+  return color * (0.38 + 0.62 * d) + 0.18 * pow(d, 24.0);
+}`;
+
 // GLSL for `slots` groups of four influences (attributes klI<g>: bone indices, klW<g>: weights,
 // sorted so that klI0.x is the vertex's most weighted bone: the DQS sign pivot).
 function skinningGLSL(slots) {
@@ -40,18 +66,12 @@ function skinningGLSL(slots) {
       dqs.push(`klBlend(int(klI${g}.${c}), klW${g}.${c}, r0, br, bd);`);
     }
   }
-  return `
-uniform highp sampler2D klBones;  // 4 texels per bone: the columns of T[i]
-uniform highp sampler2D klDual;   // 2 texels per bone: real and dual unit quaternion (x, y, z, w)
+  return `${BONE_GLSL}
 uniform int klMethod;             // 0 linear blend, 1 dual quaternion
 ${attrs.join("\n")}
-mat4 klBone(int i) {
-  return mat4(texelFetch(klBones, ivec2(0, i), 0), texelFetch(klBones, ivec2(1, i), 0),
-              texelFetch(klBones, ivec2(2, i), 0), texelFetch(klBones, ivec2(3, i), 0));
-}
 void klBlend(int i, float w, vec4 r0, inout vec4 br, inout vec4 bd) {
-  vec4 r = texelFetch(klDual, ivec2(0, i), 0);
-  vec4 d = texelFetch(klDual, ivec2(1, i), 0);
+  vec4 r = klDualPart(i, 0);
+  vec4 d = klDualPart(i, 1);
   float s = dot(r, r0) < 0.0 ? -w : w;  // antipodality: align with the pivot bone
   br += s * r;
   bd += s * d;
@@ -63,7 +83,7 @@ void klSkin(inout vec3 p, inout vec3 n) {
     p = (M * vec4(p, 1.0)).xyz;
     n = mat3(M) * n;
   } else {
-    vec4 r0 = texelFetch(klDual, ivec2(0, int(klI0.x)), 0);
+    vec4 r0 = klDualPart(int(klI0.x), 0);
     vec4 br = vec4(0.0), bd = vec4(0.0);
     ${dqs.join("\n    ")}
     float len = length(br);
@@ -82,23 +102,21 @@ void klSkin(inout vec3 p, inout vec3 n) {
 // A skinned, lit material.  Lighting is computed per vertex (a headlight, two-sided, with a
 // little specular): without a GPU (software WebGL) the cost of a frame is per pixel, so the
 // fragment stage only writes the interpolated colour.
-function skinnedMaterial(uniforms, slots, { opacity = 1, closed = false } = {}) {
+function skinnedMaterial(uniforms, defines, slots, { opacity = 1, closed = false } = {}) {
   return new THREE.ShaderMaterial({
     glslVersion: THREE.GLSL3,
     uniforms,
     vertexColors: true,
     side: closed ? THREE.FrontSide : THREE.DoubleSide, // a closed mesh hides its back faces
     transparent: opacity < 1,
-    defines: { KL_OPACITY: opacity.toFixed(4) },
-    vertexShader: `${skinningGLSL(slots)}
+    defines: { ...defines, KL_OPACITY: opacity.toFixed(4) },
+    vertexShader: `${skinningGLSL(slots)}${SHADE_GLSL}
 out vec3 klShade;
 void main() {
   vec3 p = position, n = normal;
   klSkin(p, n);
   vec4 mv = modelViewMatrix * vec4(p, 1.0);
-  vec3 N = normalize(normalMatrix * n);
-  float d = abs(dot(N, normalize(-mv.xyz)));
-  klShade = color * (0.38 + 0.62 * d) + 0.18 * pow(d, 24.0);
+  klShade = klLit(color, normalMatrix * n, mv.xyz);
   gl_Position = projectionMatrix * mv;
 }`,
     fragmentShader: `in vec3 klShade;
@@ -109,9 +127,10 @@ void main() { klColor = vec4(klShade, KL_OPACITY); }`,
 
 // Skinned rest positions written as colours into a float target, one pixel per vertex: the
 // same klSkin as the drawn mesh, so tests compare the GPU's skinning with kinlab's.
-function readbackMaterial(uniforms, slots, width, height) {
+function readbackMaterial(uniforms, defines, slots, width, height) {
   return new THREE.ShaderMaterial({
     glslVersion: THREE.GLSL3,
+    defines,
     uniforms: { ...uniforms, klSize: { value: new THREE.Vector2(width, height) } },
     vertexShader: `${skinningGLSL(slots)}
 uniform vec2 klSize;
@@ -127,6 +146,32 @@ void main() {
     fragmentShader: `in vec3 klOut;
 out vec4 klColor;
 void main() { klColor = vec4(klOut, 1.0); }`,
+  });
+}
+
+// Markers that follow bones on the GPU, so a new pose uploads nothing but the bone matrices.
+// Spheres (instanced): one per rest-space centre klAt, moved by bone klOf.  Lines: each vertex at
+// its rest-space position moved by its bone klOf (bone n, the identity, for a fixed end).
+function followMaterial(uniforms, defines, color, lit) {
+  return new THREE.ShaderMaterial({
+    glslVersion: THREE.GLSL3,
+    defines,
+    uniforms: { klBones: uniforms.klBones, klColor: { value: rgb(color) } },
+    vertexShader: `${BONE_GLSL}${SHADE_GLSL}
+uniform vec3 klColor;
+in float klOf;
+${lit ? "in vec3 klAt;" : ""}
+out vec3 klShade;
+void main() {
+  mat4 M = klBone(int(klOf));
+  ${lit ? "vec4 mv = modelViewMatrix * (M * vec4(klAt, 1.0) + vec4(position, 0.0));" : ""}
+  ${lit ? "klShade = klLit(klColor, normalMatrix * normal, mv.xyz);" : ""}
+  ${lit ? "" : "vec4 mv = modelViewMatrix * (M * vec4(position, 1.0)); klShade = klColor;"}
+  gl_Position = projectionMatrix * mv;
+}`,
+    fragmentShader: `in vec3 klShade;
+out vec4 klColor;
+void main() { klColor = vec4(klShade, 1.0); }`,
   });
 }
 
@@ -175,9 +220,11 @@ class View {
     this.model = model;
     this.el = el;
     this.frame = 0;
-    this.latencies = { drag: [] };
+    // drags: seq -> times (ms, performance.now) of the pointer event, the send, the answer's arrival
+    this.latencies = { drag: [], trace: [] };
     this.dragSent = new Map();
-    this.dragSeq = 0;
+    this.dragSeq = model.get("solved"); // seqs only grow: a reloaded page continues after the kernel's
+    this.dragNext = null; // a newer goal waiting for the answer to the one in flight
     this.dragging = null;
     this.play = { frames: 0, started: 0, lastSync: 0, t0: 0, time0: 0 };
     this.disposers = [];
@@ -222,12 +269,6 @@ class View {
     this.main = new THREE.Scene();
     this.main.background = rgb(style.background);
     this.overlay = new THREE.Scene();
-    for (const scene of [this.main, this.overlay]) {
-      scene.add(new THREE.HemisphereLight(0xffffff, 0x888888, 1.4));
-      const light = new THREE.DirectionalLight(0xffffff, 1.6);
-      scene.add(light, light.target);
-      scene.userData.light = light;
-    }
     this.camera = new THREE.PerspectiveCamera(30, 4 / 3, 0.01, 100);
     this.uniforms = {
       klBones: { value: null },
@@ -243,6 +284,7 @@ class View {
     this.setPaths();
     this.setColors();
     this.uniforms.klMethod.value = model.get("method") === "dqs" ? 1 : 0;
+    this.updateDual();
   }
 
   setBoneCount(n) {
@@ -252,6 +294,15 @@ class View {
     this.boneData.set([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], 16 * n);
     this.dualData = new Float32Array(8 * (n + 1));
     this.dualData[8 * n + 3] = 1;
+    // 6 vectors a bone, and room for three.js's own uniforms (camera, object matrices)
+    const room = this.renderer.getContext().getParameter(WebGL2RenderingContext.MAX_VERTEX_UNIFORM_VECTORS);
+    this.boneTextures = 6 * (n + 1) + 64 > room;
+    this.boneDefines = this.boneTextures ? {} : { KL_BONES: n + 1 };
+    if (!this.boneTextures) {
+      this.uniforms.klBones.value = this.boneData;
+      this.uniforms.klDual.value = this.dualData;
+      return;
+    }
     for (const [name, data, w] of [["klBones", this.boneData, 4], ["klDual", this.dualData, 2]]) {
       const tex = new THREE.DataTexture(data, w, n + 1, THREE.RGBAFormat, THREE.FloatType);
       tex.minFilter = tex.magFilter = THREE.NearestFilter;
@@ -282,7 +333,7 @@ class View {
       drawn = geometry.toNonIndexed(); // each face its own corners, normals of the face
       drawn.computeVertexNormals();
     }
-    const material = skinnedMaterial(this.uniforms, mesh.influences / 4, {
+    const material = skinnedMaterial(this.uniforms, this.boneDefines, mesh.influences / 4, {
       opacity: mesh.opacity,
       closed: mesh.closed && mesh.opacity >= 1,
     });
@@ -312,19 +363,20 @@ class View {
     geometry.setAttribute("klW0", new THREE.BufferAttribute(Wt, 4));
     geometry.computeVertexNormals();
     const uniforms = { ...this.uniforms, klMethod: { value: 0 } }; // bones are rigid: always LBS
-    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, 1, { closed: true }));
+    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, this.boneDefines, 1, { closed: true }));
     this.bones.frustumCulled = false;
     this.overlay.add(this.bones);
   }
 
-  spheres(count, radius, color) {
-    const mesh = new THREE.InstancedMesh(
-      new THREE.SphereGeometry(radius, 16, 10),
-      new THREE.MeshLambertMaterial({ color: rgb(color) }),
-      Math.max(count, 1),
-    );
-    mesh.count = count;
+  // spheres at rest-space centres P (k x 3), centre j following bone bones[j] (bone n: fixed)
+  followingSpheres(P, bones, radius, color) {
+    const geometry = new THREE.InstancedBufferGeometry().copy(new THREE.SphereGeometry(radius, 16, 10));
+    geometry.setAttribute("klAt", new THREE.InstancedBufferAttribute(Float32Array.from(P), 3));
+    geometry.setAttribute("klOf", new THREE.InstancedBufferAttribute(Float32Array.from(bones), 1));
+    geometry.instanceCount = bones.length;
+    const mesh = new THREE.Mesh(geometry, followMaterial(this.uniforms, this.boneDefines, color, true));
     mesh.frustumCulled = false;
+    mesh.visible = bones.length > 0;
     this.overlay.add(mesh);
     return mesh;
   }
@@ -333,14 +385,24 @@ class View {
     const style = this.model.get("look");
     const r = style.radius;
     const skel = this.model.get("skeleton");
-    this.joints = skel.bone_positions ? this.spheres(this.n, 0.018 * r, [1, 1, 1]) : null;
+    const all = Array.from({ length: this.n }, (_, i) => i);
+    if (skel.bone_positions) this.followingSpheres(this.restTails, all, 0.018 * r, [1, 1, 1]); // joints
     this.effectorBones = this.model.get("effectors");
     const k = this.effectorBones.length;
-    this.effectors = this.spheres(k, 0.022 * r, style.effector);
-    this.goalSpheres = this.spheres(k, 0.032 * r, style.goal);
+    const tips = this.effectorBones.flatMap((b) => Array.from(this.restTips.subarray(3 * b, 3 * b + 3)));
+    this.followingSpheres(tips, this.effectorBones, 0.022 * r, style.effector);
+    this.goalSpheres = this.followingSpheres(new Float32Array(3 * k), new Array(k).fill(this.n), 0.032 * r, style.goal);
+    // goal lines: from the effector's tip (following its bone) to the goal (fixed: bone n)
     const lines = new THREE.BufferGeometry();
-    lines.setAttribute("position", new THREE.BufferAttribute(new Float32Array(6 * Math.max(k, 1)), 3));
-    this.goalLines = new THREE.LineSegments(lines, new THREE.LineBasicMaterial({ color: rgb(style.goal) }));
+    const ends = new Float32Array(6 * Math.max(k, 1));
+    const of = new Float32Array(2 * Math.max(k, 1)).fill(this.n);
+    this.effectorBones.forEach((b, j) => {
+      ends.set(this.restTips.subarray(3 * b, 3 * b + 3), 6 * j);
+      of[2 * j] = b;
+    });
+    lines.setAttribute("position", new THREE.BufferAttribute(ends, 3));
+    lines.setAttribute("klOf", new THREE.BufferAttribute(of, 1));
+    this.goalLines = new THREE.LineSegments(lines, followMaterial(this.uniforms, this.boneDefines, style.goal, false));
     this.goalLines.frustumCulled = false;
     this.overlay.add(this.goalLines);
     this.pathLines = null;
@@ -351,24 +413,13 @@ class View {
 
   setMatrices(M) {
     if (M.length !== 16 * this.n) return;
+    // a new pose uploads the bone matrices only: joints, effectors and goal lines follow them on
+    // the GPU, and the dual quaternions are made only while dual quaternion skinning shows
     this.boneData.set(M);
-    dualQuaternions(M, this.dualData); // the identity row n is left alone: M has n matrices
-    this.uniforms.klBones.value.needsUpdate = true;
-    this.uniforms.klDual.value.needsUpdate = true;
+    if (this.boneTextures) this.uniforms.klBones.value.needsUpdate = true;
+    this.dualStale = true;
+    this.updateDual();
     this.posedTips = this.transform(this.restTips);
-    this.posedTails = this.transform(this.restTails);
-    const m = new THREE.Matrix4();
-    if (this.joints) {
-      for (let i = 0; i < this.n; i++) {
-        this.joints.setMatrixAt(i, m.makeTranslation(...this.posedTails.slice(3 * i, 3 * i + 3)));
-      }
-      this.joints.instanceMatrix.needsUpdate = true;
-    }
-    this.effectorBones.forEach((b, j) => {
-      this.effectors.setMatrixAt(j, m.makeTranslation(...this.posedTips.slice(3 * b, 3 * b + 3)));
-    });
-    this.effectors.instanceMatrix.needsUpdate = true;
-    this.updateGoalLines();
     this.poseDirty = true;
     this.requestRender();
   }
@@ -376,6 +427,13 @@ class View {
   showPose() {
     this.setMatrices(f32(this.model.get("matrices")));
     this.shown = -1; // the kernel's pose, not a clip frame
+  }
+
+  updateDual() {
+    if (!this.dualStale || this.uniforms.klMethod.value !== 1) return;
+    dualQuaternions(this.boneData.subarray(0, 16 * this.n), this.dualData); // row n stays the identity
+    if (this.boneTextures) this.uniforms.klDual.value.needsUpdate = true;
+    this.dualStale = false;
   }
 
   transform(P) {
@@ -407,23 +465,19 @@ class View {
     this.placeGoals();
   }
 
-  placeGoals() {
-    const m = new THREE.Matrix4();
-    for (let j = 0; j < this.goals.length / 3; j++) {
-      this.goalSpheres.setMatrixAt(j, m.makeTranslation(...this.goals.slice(3 * j, 3 * j + 3)));
-    }
-    this.goalSpheres.instanceMatrix.needsUpdate = true;
+  placeGoals(draw = true) {
+    const at = this.goalSpheres.geometry.attributes.klAt;
+    at.array.set(this.goals);
+    at.needsUpdate = true;
     this.updateGoalLines();
-    this.requestRender();
+    if (draw) this.requestRender();
+    else this.goalTimer ??= setTimeout(() => this.requestRender(), 100); // if the answer is slow
   }
 
   updateGoalLines() {
-    if (!this.goals || !this.posedTips) return;
+    if (!this.goals) return;
     const pos = this.goalLines.geometry.attributes.position;
-    this.effectorBones.forEach((b, j) => {
-      pos.array.set(this.posedTips.slice(3 * b, 3 * b + 3), 6 * j);
-      pos.array.set(this.goals.slice(3 * j, 3 * j + 3), 6 * j + 3);
-    });
+    this.effectorBones.forEach((b, j) => pos.array.set(this.goals.subarray(3 * j, 3 * j + 3), 6 * j + 3));
     pos.needsUpdate = true;
   }
 
@@ -433,6 +487,7 @@ class View {
       if (obj) {
         this.overlay.remove(obj);
         obj.geometry.dispose();
+        obj.material.dispose();
       }
     }
     this.pathLines = this.keySpheres = null;
@@ -452,10 +507,8 @@ class View {
     this.pathLines = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ color }));
     this.overlay.add(this.pathLines);
     const K = f32(paths.keys);
-    this.keySpheres = this.spheres(K.length / 3, 0.014 * this.model.get("look").radius, this.model.get("look").path);
-    const mm = new THREE.Matrix4();
-    for (let i = 0; i < K.length / 3; i++) this.keySpheres.setMatrixAt(i, mm.makeTranslation(K[3 * i], K[3 * i + 1], K[3 * i + 2]));
-    this.keySpheres.instanceMatrix.needsUpdate = true;
+    const fixed = new Array(K.length / 3).fill(this.n);
+    this.keySpheres = this.followingSpheres(K, fixed, 0.014 * this.model.get("look").radius, this.model.get("look").path);
     this.requestRender();
   }
 
@@ -504,9 +557,10 @@ class View {
       this.caption.className = "kinlab-caption";
       this.caption.style.cssText =
         "position:absolute;left:8px;bottom:8px;font:12px sans-serif;line-height:1.2;color:#333;" +
-        "background:rgba(255,255,255,.7);padding:2px 4px;pointer-events:none;";
+        "background:rgba(255,255,255,.7);padding:2px 4px;pointer-events:none;display:none;";
       this.box.appendChild(this.caption);
     }
+    if (this.caption.textContent === (text || "")) return; // no DOM change (a relayout) per frame
     this.caption.textContent = text || "";
     this.caption.style.display = text ? "" : "none";
   }
@@ -539,6 +593,7 @@ class View {
         this.play.last = i;
         this.play.frames += 1;
         this.showClipAt(t);
+        this.drawNow(); // in this animation frame, not the next
       }
       // the kernel (and a time slider linked in the browser) hear of the time now and then
       if (done || now - this.play.lastSync > 250) {
@@ -631,7 +686,10 @@ class View {
       this.dragging = { k, plane: new THREE.Plane().setFromNormalAndCoplanarPoint(normal, p), id: e.pointerId };
       box.setPointerCapture(e.pointerId);
     }, { capture: true });
-    on(box, "pointermove", (e) => {
+    // pointerrawupdate (Chromium) comes as soon as the pointer moves; pointermove waits for the
+    // next animation frame, which costs up to a frame where frames are slow (software WebGL)
+    const raw = "onpointerrawupdate" in window;
+    const move = (e) => {
       if (!this.dragging) return;
       e.stopPropagation();
       const ray = new THREE.Raycaster();
@@ -639,9 +697,11 @@ class View {
       const hit = ray.ray.intersectPlane(this.dragging.plane, new THREE.Vector3());
       if (!hit) return;
       this.goals.set([hit.x, hit.y, hit.z], 3 * this.dragging.k);
-      this.placeGoals();
+      this.placeGoals(this.dragSent.size === 0); // with a solve in flight the goal is drawn with its answer
       this.sendDrag(false, e.timeStamp);
-    }, { capture: true });
+    };
+    on(box, raw ? "pointerrawupdate" : "pointermove", move, { capture: true });
+    if (raw) on(box, "pointermove", (e) => this.dragging && e.stopPropagation(), { capture: true });
     const up = (e) => {
       if (!this.dragging) return;
       e.stopPropagation();
@@ -669,6 +729,7 @@ class View {
       "change:paths": () => this.setPaths(),
       "change:method": () => {
         this.uniforms.klMethod.value = m.get("method") === "dqs" ? 1 : 0;
+        this.updateDual();
         this.poseDirty = true;
         this.requestRender();
       },
@@ -699,19 +760,19 @@ class View {
         else cancelAnimationFrame(this.playHandle);
       },
       "change:solved": () => {
-        this.pendingSolved = m.get("solved");
-        const sent = this.dragSent.get(this.pendingSolved);
-        if (sent !== undefined) (this.latencies.arrive ??= []).push(performance.now() - sent);
+        const seq = m.get("solved");
+        const trace = this.dragSent.get(seq);
+        if (trace) {
+          trace.arrive = performance.now();
+          this.answer = trace; // timed when its pose is drawn
+        }
+        this.answered(seq);
       },
     };
     // A message from the kernel sets several attributes, then fires "change" once: draw a new
     // pose right away rather than on the next animation frame (one frame less of latency).
     handlers.change = () => {
-      if (this.poseDirty) {
-        cancelAnimationFrame(this.scheduled);
-        this.scheduled = 0;
-        this.draw();
-      }
+      if (this.poseDirty) this.drawNow();
     };
     for (const [event, fn] of Object.entries(handlers)) {
       m.on(event, fn);
@@ -723,12 +784,36 @@ class View {
     else if (m.get("source") === "clip") this.showClipAt(m.get("time"));
   }
 
+  // One drag request in flight: a newer goal waits (replacing any older one waiting) and is sent
+  // the moment the answer comes, so the kernel always solves the newest goal and no queue builds
+  // up in the server or the kernel.  An answer that never comes (the kernel served a slider
+  // instead, or the solve failed) frees the slot after a while.
   sendDrag(done, stamp) {
+    const k = this.dragging.k;
+    const position = Array.from(this.goals.slice(3 * k, 3 * k + 3));
+    this.dragNext = { goal: k, position, done: done || Boolean(this.dragNext?.done), stamp };
+    if (this.dragSent.size === 0) this.flushDrag();
+  }
+
+  flushDrag() {
+    const next = this.dragNext;
+    if (!next) return;
+    this.dragNext = null;
     const seq = ++this.dragSeq;
-    this.dragSent.set(seq, stamp);
-    const p = this.goals.slice(3 * this.dragging.k, 3 * this.dragging.k + 3);
-    this.model.set("drag", { goal: this.dragging.k, position: Array.from(p), seq, done });
+    const { stamp, ...drag } = next;
+    this.model.set("drag", { ...drag, seq });
     this.model.save_changes();
+    this.dragSent.set(seq, { seq, move: stamp, sent: performance.now() });
+    clearTimeout(this.dragTimer);
+    this.dragTimer = setTimeout(() => this.answered(this.dragSeq), 1000);
+  }
+
+  answered(seq) {
+    for (const s of this.dragSent.keys()) if (s <= seq) this.dragSent.delete(s);
+    if (this.dragSent.size) return;
+    clearTimeout(this.dragTimer);
+    if (this.dragNext) this.flushDrag();
+    else this.requestRender(); // goals moved while the last solve was in flight
   }
 
   resize() {
@@ -754,6 +839,12 @@ class View {
     this.requestRender();
   }
 
+  drawNow() {
+    cancelAnimationFrame(this.scheduled);
+    this.scheduled = 0;
+    this.draw();
+  }
+
   requestRender() {
     if (this.scheduled || !this.renderer) return;
     this.scheduled = requestAnimationFrame(() => {
@@ -764,11 +855,8 @@ class View {
 
   draw() {
     const now = performance.now();
-    for (const scene of [this.main, this.overlay]) {
-      const light = scene.userData.light;
-      light.position.copy(this.camera.position);
-      light.target.position.copy(this.orbit.target);
-    }
+    clearTimeout(this.goalTimer);
+    this.goalTimer = null;
     const r = this.renderer;
     r.clear();
     r.render(this.main, this.camera);
@@ -779,11 +867,12 @@ class View {
       this.frame += 1;
       this.el.dataset.kinlabFrame = String(this.frame);
       this.el.dataset.kinlabPose = String(this.model.get("pose_id"));
-      if (this.pendingSolved !== undefined) {
-        const sent = this.dragSent.get(this.pendingSolved);
-        if (sent !== undefined) this.latencies.drag.push(now - sent);
-        for (const seq of this.dragSent.keys()) if (seq <= this.pendingSolved) this.dragSent.delete(seq);
-        this.pendingSolved = undefined;
+      const trace = this.answer;
+      if (trace) {
+        trace.drawn = now;
+        this.latencies.drag.push(now - trace.move);
+        this.latencies.trace.push(trace);
+        this.answer = null;
       }
     }
   }
@@ -794,7 +883,8 @@ class View {
     return {
       frame: () => this.frame,
       draggable: () => Boolean(this.model.get("draggable") && this.goals && this.goalSpheres.visible),
-      pendingDrags: () => this.dragSent.size,
+      pendingDrags: () => this.dragSent.size + (this.dragNext ? 1 : 0),
+      _view: this,
       received: () => this.received ?? 0,
       shownFrame: () => this.shown,
       boneMatrices: () => Array.from(this.boneData.subarray(0, 16 * this.n)),
@@ -850,7 +940,7 @@ class View {
     const width = 256;
     const height = Math.ceil(nv / width);
     const target = new THREE.WebGLRenderTarget(width, height, { type: THREE.FloatType, depthBuffer: false });
-    const points = new THREE.Points(geometry, readbackMaterial(this.uniforms, this.slots, width, height));
+    const points = new THREE.Points(geometry, readbackMaterial(this.uniforms, this.boneDefines, this.slots, width, height));
     const scene = new THREE.Scene();
     scene.add(points);
     points.frustumCulled = false;
@@ -872,6 +962,8 @@ class View {
   dispose() {
     cancelAnimationFrame(this.scheduled);
     cancelAnimationFrame(this.playHandle);
+    clearTimeout(this.dragTimer);
+    clearTimeout(this.goalTimer);
     for (const fn of this.disposers) fn();
     if (this.resizer) this.resizer.disconnect();
     if (this.renderer) {
@@ -882,7 +974,7 @@ class View {
           if (obj.material) obj.material.dispose();
         });
       }
-      for (const u of ["klBones", "klDual"]) this.uniforms[u].value.dispose();
+      if (this.boneTextures) for (const u of ["klBones", "klDual"]) this.uniforms[u].value.dispose();
       this.renderer.dispose();
       this.renderer.forceContextLoss(); // browsers cap live WebGL contexts per page
       this.renderer = null;

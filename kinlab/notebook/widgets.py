@@ -38,6 +38,7 @@ __all__ = ["BACKENDS", "IKWidget", "PictureView", "PoseWidget", "RenderThread", 
 
 BACKENDS = ("live", "pyvista")
 BAKE_FPS = 60.0  # the live timeline's clip: bone matrices at the display rate (at least)
+DRAG_SOLVE_TIME = 1 / 60  # seconds a solve may take during a drag: a frame; the drag's end is solved fully
 _LABELS = {"linear": "linear", "catmull_rom": "Catmull-Rom", "tcb": "TCB"}
 
 
@@ -589,17 +590,23 @@ class IKWidget(_RigView):
 
     def _solve_request(self, request: tuple[np.ndarray, int | None, bool]) -> None:
         goals, seq, final = request
-        pose = self.solve(goals)
+        # during a drag: a frame's time from the current pose (the best pose so far if it runs
+        # out), and no counter or plot (each one more message, the plot more than a solve)
+        pose = self.solve(goals, max_time=None if final else DRAG_SOLVE_TIME, report=final)
         self._update(xzx=pose, goals=goals, solved=seq)
-        if final:  # the energy plot costs more than a solve: not for every step of a drag
+        if final:
             self._draw_plot()
 
     def wait(self, timeout: float = 10.0) -> bool:
         """Block until the newest goal is solved and every view shows it."""
         return self._solves.wait(timeout) and super().wait(timeout)
 
-    def solve(self, goals: np.ndarray) -> np.ndarray:
-        """Solve for ``goals`` ((k, 3)) from the current pose with the chosen solver; returns the pose."""
+    def solve(self, goals: np.ndarray, max_time: float | None = None, report: bool = True) -> np.ndarray:
+        """Solve for ``goals`` ((k, 3)) from the current pose with the chosen solver; returns the pose.
+
+        max_time  seconds :func:`solve_ik` may take (the best pose so far when it runs out)
+        report    show the iteration count and final energy under the controls
+        """
         skel, start = self.rig.skeleton, self.pose.copy()
         history = [(start, np.nan)]
         if self.solver.value == "pgd":
@@ -612,13 +619,14 @@ class IKWidget(_RigView):
             pose = a.reshape(-1, 3)
         else:
             res = solve_ik(
-                skel, goals, self.bones, a0=start, max_iters=self.iterations.value,
+                skel, goals, self.bones, a0=start, max_iters=self.iterations.value, max_time=max_time,
                 callback=lambda it, a, e: history.append((np.array(a).reshape(-1, 3), e)),
             )  # fmt: skip
             pose = res.angles
         self.pose, self._history = pose, history
-        energy = history[-1][1] if len(history) > 1 else float("nan")
-        self.counter.value = f"{len(history) - 1} iterations, E = {energy:.3g}"
+        if report:
+            energy = history[-1][1] if len(history) > 1 else float("nan")
+            self.counter.value = f"{len(history) - 1} iterations, E = {energy:.3g}"
         return pose
 
     def _replay(self) -> None:
