@@ -82,8 +82,10 @@ def _view(page, index: int):
     return page.locator(".kinlab-widget").nth(index).locator(".kinlab-live").first
 
 
-def _drag(page, index: int, steps: int = 60) -> list[float]:
-    """A mouse drag of goal 0 of widget ``index`` at ~60 Hz; drag event -> solved pose drawn, ms."""
+def _drag(page, index: int, steps: int = 60) -> dict:
+    """A mouse drag of goal 0 of widget ``index`` at ~60 Hz: the view's drag latencies (``drag``:
+    pointer event -> solved pose drawn, ms; ``trace``: per answered request, page times of the
+    pointer event, the send, the answer's arrival and its drawing)."""
     view = _view(page, index)
     view.evaluate("el => el.scrollIntoView({block: 'start'})")
     time.sleep(0.3)
@@ -96,7 +98,7 @@ def _drag(page, index: int, steps: int = 60) -> list[float]:
         time.sleep(1 / 60)
     page.mouse.up()
     time.sleep(1.0)
-    return view.evaluate("el => el.kinlab.latencies().drag")
+    return view.evaluate("el => el.kinlab.latencies()")
 
 
 def _playback(page, index: int, seconds: float = 4.0) -> dict:
@@ -155,6 +157,16 @@ def _saved_growth(tmp: Path) -> dict:
     return {"1 view": sizes[1], "4 views": sizes[4], "per view": (sizes[4] - sizes[1]) / 3, "bundle": bundle}
 
 
+def breakdown(trace: list[dict]) -> str:
+    """Medians of the stages of a drag's answered requests, ms."""
+    stage = {
+        "pointer event -> sent": ("move", "sent"),
+        "sent -> answer arrives (server, kernel, solve, back)": ("sent", "arrive"),
+        "arrives -> drawn": ("arrive", "drawn"),
+    }
+    return "; ".join(f"{name} {np.median([t[b] - t[a] for t in trace]):.1f}" for name, (a, b) in stage.items())
+
+
 def stats(ms: list[float]) -> str:
     a = np.array(ms, float)
     return f"median {np.median(a):.0f} ms, p90 {np.percentile(a, 90):.0f} ms (n = {a.size})"
@@ -195,8 +207,10 @@ def main() -> None:
     print(f"| baseline: slider -> JPEG picture loaded (same rig, pyvista backend) | {stats(slider_pictures)} | |")
     ratio = np.median(slider_pictures) / np.median(slider_live)
     print(f"| ratio picture / live (medians) | {ratio:.1f}x | |")
-    print(f"| drag goal -> IK pose drawn, robot arm | {stats(drag_arm)} | ≤ 80 ms |")
-    print(f"| drag goal -> IK pose drawn, character (two hands) | {stats(drag_character)} | ≤ 80 ms |")
+    print(f"| drag goal -> IK pose drawn, robot arm | {stats(drag_arm['drag'])} | ≤ 80 ms |")
+    print(f"| drag goal -> IK pose drawn, character (two hands) | {stats(drag_character['drag'])} | ≤ 80 ms |")
+    for name, drag in (("robot arm", drag_arm), ("character", drag_character)):
+        print(f"| drag stages, {name} (medians, ms) | {breakdown(drag['trace'])} | |")
     print(f"| playback, character clip | {play['fps']:.0f} frames/s ({play['frames']} frames) | ≥ 50 fps |")
     print(f"| baseline: an empty 800x600 WebGL canvas cleared each animation frame | {ceiling:.0f} frames/s | |")
     print(f"| draw one frame (pose, 800x600), per view | {', '.join(f'{d:.1f}' for d in draw)} ms | |")

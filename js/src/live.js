@@ -884,7 +884,6 @@ class View {
       frame: () => this.frame,
       draggable: () => Boolean(this.model.get("draggable") && this.goals && this.goalSpheres.visible),
       pendingDrags: () => this.dragSent.size + (this.dragNext ? 1 : 0),
-      _view: this,
       received: () => this.received ?? 0,
       shownFrame: () => this.shown,
       boneMatrices: () => Array.from(this.boneData.subarray(0, 16 * this.n)),
