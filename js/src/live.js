@@ -27,24 +27,14 @@ const u32 = (dv) => typed(Uint32Array, dv);
 
 // -- skinning in the vertex shader ------------------------------------------------------------
 
-// The bone matrices (and dual quaternions): a uniform array of KL_BONES rows where the GPU allows
-// it, else a float texture.  Software WebGL waits for the frame in flight before it updates a
-// texture, which halves the frame rate of a playing clip; a uniform array goes with the draw.
 const BONE_GLSL = `
-#ifdef KL_BONES
-uniform vec4 klBones[4 * KL_BONES];  // the columns of T[i]
-uniform vec4 klDual[2 * KL_BONES];   // real and dual unit quaternion (x, y, z, w)
-mat4 klBone(int i) { return mat4(klBones[4 * i], klBones[4 * i + 1], klBones[4 * i + 2], klBones[4 * i + 3]); }
-vec4 klDualPart(int i, int part) { return klDual[2 * i + part]; }
-#else
-uniform highp sampler2D klBones;  // 4 texels per bone
-uniform highp sampler2D klDual;   // 2 texels per bone
+uniform highp sampler2D klBones;  // 4 texels per bone: the columns of T[i]
+uniform highp sampler2D klDual;   // 2 texels per bone: real and dual unit quaternion (x, y, z, w)
 mat4 klBone(int i) {
   return mat4(texelFetch(klBones, ivec2(0, i), 0), texelFetch(klBones, ivec2(1, i), 0),
               texelFetch(klBones, ivec2(2, i), 0), texelFetch(klBones, ivec2(3, i), 0));
 }
-vec4 klDualPart(int i, int part) { return texelFetch(klDual, ivec2(part, i), 0); }
-#endif`;
+vec4 klDualPart(int i, int part) { return texelFetch(klDual, ivec2(part, i), 0); }`;
 
 // The headlight shading of skinnedMaterial, for a colour and a view-space normal and position.
 const SHADE_GLSL = `
@@ -102,14 +92,14 @@ void klSkin(inout vec3 p, inout vec3 n) {
 // A skinned, lit material.  Lighting is computed per vertex (a headlight, two-sided, with a
 // little specular): without a GPU (software WebGL) the cost of a frame is per pixel, so the
 // fragment stage only writes the interpolated colour.
-function skinnedMaterial(uniforms, defines, slots, { opacity = 1, closed = false } = {}) {
+function skinnedMaterial(uniforms, slots, { opacity = 1, closed = false } = {}) {
   return new THREE.ShaderMaterial({
     glslVersion: THREE.GLSL3,
     uniforms,
     vertexColors: true,
     side: closed ? THREE.FrontSide : THREE.DoubleSide, // a closed mesh hides its back faces
     transparent: opacity < 1,
-    defines: { ...defines, KL_OPACITY: opacity.toFixed(4) },
+    defines: { KL_OPACITY: opacity.toFixed(4) },
     vertexShader: `${skinningGLSL(slots)}${SHADE_GLSL}
 out vec3 klShade;
 void main() {
@@ -127,10 +117,9 @@ void main() { klColor = vec4(klShade, KL_OPACITY); }`,
 
 // Skinned rest positions written as colours into a float target, one pixel per vertex: the
 // same klSkin as the drawn mesh, so tests compare the GPU's skinning with kinlab's.
-function readbackMaterial(uniforms, defines, slots, width, height) {
+function readbackMaterial(uniforms, slots, width, height) {
   return new THREE.ShaderMaterial({
     glslVersion: THREE.GLSL3,
-    defines,
     uniforms: { ...uniforms, klSize: { value: new THREE.Vector2(width, height) } },
     vertexShader: `${skinningGLSL(slots)}
 uniform vec2 klSize;
@@ -152,10 +141,9 @@ void main() { klColor = vec4(klOut, 1.0); }`,
 // Markers that follow bones on the GPU, so a new pose uploads nothing but the bone matrices.
 // Spheres (instanced): one per rest-space centre klAt, moved by bone klOf.  Lines: each vertex at
 // its rest-space position moved by its bone klOf (bone n, the identity, for a fixed end).
-function followMaterial(uniforms, defines, color, lit) {
+function followMaterial(uniforms, color, lit) {
   return new THREE.ShaderMaterial({
     glslVersion: THREE.GLSL3,
-    defines,
     uniforms: { klBones: uniforms.klBones, klColor: { value: rgb(color) } },
     vertexShader: `${BONE_GLSL}${SHADE_GLSL}
 uniform vec3 klColor;
@@ -294,15 +282,6 @@ class View {
     this.boneData.set([1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1], 16 * n);
     this.dualData = new Float32Array(8 * (n + 1));
     this.dualData[8 * n + 3] = 1;
-    // 6 vectors a bone, and room for three.js's own uniforms (camera, object matrices)
-    const room = this.renderer.getContext().getParameter(WebGL2RenderingContext.MAX_VERTEX_UNIFORM_VECTORS);
-    this.boneTextures = 6 * (n + 1) + 64 > room;
-    this.boneDefines = this.boneTextures ? {} : { KL_BONES: n + 1 };
-    if (!this.boneTextures) {
-      this.uniforms.klBones.value = this.boneData;
-      this.uniforms.klDual.value = this.dualData;
-      return;
-    }
     for (const [name, data, w] of [["klBones", this.boneData, 4], ["klDual", this.dualData, 2]]) {
       const tex = new THREE.DataTexture(data, w, n + 1, THREE.RGBAFormat, THREE.FloatType);
       tex.minFilter = tex.magFilter = THREE.NearestFilter;
@@ -333,7 +312,7 @@ class View {
       drawn = geometry.toNonIndexed(); // each face its own corners, normals of the face
       drawn.computeVertexNormals();
     }
-    const material = skinnedMaterial(this.uniforms, this.boneDefines, mesh.influences / 4, {
+    const material = skinnedMaterial(this.uniforms, mesh.influences / 4, {
       opacity: mesh.opacity,
       closed: mesh.closed && mesh.opacity >= 1,
     });
@@ -363,7 +342,7 @@ class View {
     geometry.setAttribute("klW0", new THREE.BufferAttribute(Wt, 4));
     geometry.computeVertexNormals();
     const uniforms = { ...this.uniforms, klMethod: { value: 0 } }; // bones are rigid: always LBS
-    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, this.boneDefines, 1, { closed: true }));
+    this.bones = new THREE.Mesh(geometry, skinnedMaterial(uniforms, 1, { closed: true }));
     this.bones.frustumCulled = false;
     this.overlay.add(this.bones);
   }
@@ -374,7 +353,7 @@ class View {
     geometry.setAttribute("klAt", new THREE.InstancedBufferAttribute(Float32Array.from(P), 3));
     geometry.setAttribute("klOf", new THREE.InstancedBufferAttribute(Float32Array.from(bones), 1));
     geometry.instanceCount = bones.length;
-    const mesh = new THREE.Mesh(geometry, followMaterial(this.uniforms, this.boneDefines, color, true));
+    const mesh = new THREE.Mesh(geometry, followMaterial(this.uniforms, color, true));
     mesh.frustumCulled = false;
     mesh.visible = bones.length > 0;
     this.overlay.add(mesh);
@@ -402,7 +381,7 @@ class View {
     });
     lines.setAttribute("position", new THREE.BufferAttribute(ends, 3));
     lines.setAttribute("klOf", new THREE.BufferAttribute(of, 1));
-    this.goalLines = new THREE.LineSegments(lines, followMaterial(this.uniforms, this.boneDefines, style.goal, false));
+    this.goalLines = new THREE.LineSegments(lines, followMaterial(this.uniforms, style.goal, false));
     this.goalLines.frustumCulled = false;
     this.overlay.add(this.goalLines);
     this.pathLines = null;
@@ -416,7 +395,7 @@ class View {
     // a new pose uploads the bone matrices only: joints, effectors and goal lines follow them on
     // the GPU, and the dual quaternions are made only while dual quaternion skinning shows
     this.boneData.set(M);
-    if (this.boneTextures) this.uniforms.klBones.value.needsUpdate = true;
+    this.uniforms.klBones.value.needsUpdate = true;
     this.dualStale = true;
     this.updateDual();
     this.posedTips = this.transform(this.restTips);
@@ -432,7 +411,7 @@ class View {
   updateDual() {
     if (!this.dualStale || this.uniforms.klMethod.value !== 1) return;
     dualQuaternions(this.boneData.subarray(0, 16 * this.n), this.dualData); // row n stays the identity
-    if (this.boneTextures) this.uniforms.klDual.value.needsUpdate = true;
+    this.uniforms.klDual.value.needsUpdate = true;
     this.dualStale = false;
   }
 
@@ -939,7 +918,7 @@ class View {
     const width = 256;
     const height = Math.ceil(nv / width);
     const target = new THREE.WebGLRenderTarget(width, height, { type: THREE.FloatType, depthBuffer: false });
-    const points = new THREE.Points(geometry, readbackMaterial(this.uniforms, this.boneDefines, this.slots, width, height));
+    const points = new THREE.Points(geometry, readbackMaterial(this.uniforms, this.slots, width, height));
     const scene = new THREE.Scene();
     scene.add(points);
     points.frustumCulled = false;
@@ -973,7 +952,7 @@ class View {
           if (obj.material) obj.material.dispose();
         });
       }
-      if (this.boneTextures) for (const u of ["klBones", "klDual"]) this.uniforms[u].value.dispose();
+      for (const u of ["klBones", "klDual"]) this.uniforms[u].value.dispose();
       this.renderer.dispose();
       this.renderer.forceContextLoss(); // browsers cap live WebGL contexts per page
       this.renderer = null;
