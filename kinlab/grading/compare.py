@@ -142,7 +142,7 @@ def _objective(inputs: dict[str, np.ndarray], reference: Callable[[str], Callabl
 
 
 def _judge_line_search(spec, inputs, expected, got, reference) -> str | None:
-    """SPEC: σ = max_step·2^-k, the first (largest) such step that lowers f, or 0 when none does."""
+    """The course's line search: σ = max_step·2^-k, the first (largest) such step that lowers f, or 0 when none does."""
     if "value" not in got:
         return "nothing came back"
     sigma, max_step = float(got["value"]), float(inputs["max_step"])
