@@ -162,9 +162,11 @@ def test_rig_with_slightly_negative_weights_reads_and_skins_as_given(tmp_path):
 
     np.testing.assert_array_equal(kl.read_dmat(tmp_path / "lamp.dmat"), W)  # no warning, no change
     most = rf"W\[17, 2\] = -0.0001 is the most negative of {int((W < 0).sum())} negative weights"
-    with pytest.warns(kl.KinlabWarning, match=most):
+    with pytest.warns(kl.KinlabWarning, match=most) as caught:
         rig = kl.read_rig(tmp_path / "lamp.json")
     np.testing.assert_array_equal(rig.weights, W)
+    assert len(caught) == 1 and "lamp.json: " in str(caught[0].message)  # once, naming the file
+    assert caught[0].filename == __file__  # attributed to the caller's line
 
     pose = rng.uniform(-60, 60, (skel.n_bones, 3))
     T = kl.forward_kinematics(rig.skeleton, pose)

@@ -165,10 +165,15 @@ def read_rig(path: PathLike) -> Rig:
     ik_bones = _read_ik_bones(where, doc, skeleton.n_bones)
     V, F = _read_model(where, doc)
     W = _read_weights(where, doc, V, skeleton)
-    try:
-        return Rig(skeleton, V, F, W, animation, ik_bones, name=path.stem)
-    except KinlabError as exc:
-        raise RigFileError(f"{path}: {exc}") from None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", KinlabWarning)
+        try:
+            rig = Rig(skeleton, V, F, W, animation, ik_bones, name=path.stem)
+        except KinlabError as exc:
+            raise RigFileError(f"{path}: {exc}") from None
+    for w in caught:  # said again with the file's name, at the caller's line
+        warnings.warn(w.category(f"{path}: {w.message}"), stacklevel=2)
+    return rig
 
 
 def _read_json(path: Path) -> dict:
