@@ -52,14 +52,34 @@ def run(kernel, threads: int, *args) -> None:
             numba.set_num_threads(before)
 
 
-# Both kernels blend, per vertex, its bones' 3x4 matrices into a 12-tuple (kept in registers),
-# then apply the blend to the vertex and, when N has rows, to its normal (see :func:`_store`).
+# The kernels run blocks of vertices in parallel (``prange``); each block is a serial function compiled
+# on its own, so that LLVM optimises its loops as written (inside a parallel loop's body it vectorises
+# less, and the scalar loops ran ~1.3x slower).  Arguments:
 #   S     (nw, 12) stacked transforms: ``S[w, 3c + r]`` is entry ``[r, c]`` of column w's 3x4
-#   V, N  (nv, 3) rest positions; rest normals or (0, 3) for none
-#   out, out_n  (nv, 3) receive the posed positions and the (unnormalised) posed normals
-#   sums, mins  (nv,) receive each row's weight sum and smallest weight, or (0,) for none
+#   V, N  (nv, 3) rest positions; rest normals or None
+#   out, out_n  (nv, 3) receive the posed positions and the (unnormalised) posed normals (or None)
+#   sums, mins  (nv,) receive each row's weight sum and smallest weight, or None
+# None compiles a variant without that work.  Every kernel adds a vertex's weighted transforms in column
+# order, one fused multiply-add each (a zero weight adds exactly nothing), so that all agree to the last
+# bit on the same weights.
 
+_ROWS = 1024  # vertices per parallel task of the per-vertex kernels
+_COLUMNS = 256  # vertices per block of lbs_columns: its (12, block) blend and two weight rows stay in L1
 _ZERO = (0.0,) * 12
+
+
+def _serial(f):
+    """A block function: compiled like the kernels, but serial (inlined by LLVM where it pays)."""
+    try:
+        return numba.njit(cache=True, nogil=True, fastmath={"contract"})(f)
+    except RuntimeError:  # numba found no writable cache directory
+        return numba.njit(nogil=True, fastmath={"contract"})(f)
+
+
+@numba.extending.register_jitable
+def _part(X, a, b):
+    """``X[a:b]``, or None for None (no normals, no sums)."""
+    return None if X is None else X[a:b]
 
 
 @numba.njit(inline="always")
@@ -73,44 +93,142 @@ def _add(m, w, s):
 
 
 @numba.njit(inline="always")
-def _store(j, m, total, least, V, N, out, out_n, sums, mins):
-    """Apply vertex ``j``'s blend ``m`` to its position (and normal), record its weight sum and minimum."""
+def _store(j, m, V, N, out, out_n):
+    """Apply vertex ``j``'s blend ``m`` to its position (and normal)."""
     x, y, z = V[j, 0], V[j, 1], V[j, 2]
     out[j, 0] = m[0] * x + m[3] * y + m[6] * z + m[9]
     out[j, 1] = m[1] * x + m[4] * y + m[7] * z + m[10]
     out[j, 2] = m[2] * x + m[5] * y + m[8] * z + m[11]
-    if N.shape[0]:
+    if N is not None:
         x, y, z = N[j, 0], N[j, 1], N[j, 2]
         out_n[j, 0] = m[0] * x + m[3] * y + m[6] * z
         out_n[j, 1] = m[1] * x + m[4] * y + m[7] * z
         out_n[j, 2] = m[2] * x + m[5] * y + m[8] * z
-    if sums.shape[0]:
-        sums[j] = total
-        mins[j] = least
+
+
+@_serial
+def _rows(W, S, V, N, out, out_n, sums, mins) -> None:
+    """LBS from dense ``W`` (nv, nw), row by row, the blend in registers (12 scalars)."""
+    for j in range(V.shape[0]):
+        m = _ZERO
+        for p in range(W.shape[1]):
+            m = _add(m, W[j, p], S[p])
+        _store(j, m, V, N, out, out_n)
+        if sums is not None:  # (the first product only) a second pass over the row, now in cache
+            sums[j], mins[j] = W[j].sum(), W[j].min() if W.shape[1] else np.inf
+
+
+@_serial
+def _csr(indptr, indices, data, S, V, N, out, out_n, sums, mins) -> None:
+    """LBS from CSR weights (duplicates add up), each stored weight read once; ``indptr`` (nv + 1,)."""
+    for j in range(V.shape[0]):
+        m = _ZERO
+        for p in range(indptr[j], indptr[j + 1]):
+            m = _add(m, data[p], S[indices[p]])
+        _store(j, m, V, N, out, out_n)
+        if sums is not None:  # (the first product only) a second pass over the row, now in cache
+            row = data[indptr[j] : indptr[j + 1]]
+            sums[j], mins[j] = row.sum(), row.min() if row.size else np.inf
+
+
+@_serial
+def _ell(C, D, S, V, N, out, out_n) -> None:
+    """LBS from fixed-width sparse weights: vertex j's k weights ``D[j]`` on columns ``C[j]``."""
+    for j in range(V.shape[0]):
+        m = _ZERO
+        for p in range(C.shape[1]):
+            m = _add(m, D[j, p], S[C[j, p]])
+        _store(j, m, V, N, out, out_n)
+
+
+@_serial
+def _columns(Wt, S, V, N, out, out_n, a, n, acc) -> None:
+    """Vertices ``a .. a+n-1`` from the weights' transpose ``Wt`` (nw, nv), C-ordered: vectorised across vertices.
+
+    ``acc`` (12, >= n) receives the block's blends, row ``k`` entry ``k`` of every vertex's 12, two
+    weights columns at a time (each pass reads and writes ``acc`` once for 24 multiply-adds per vertex,
+    in SIMD registers), then they are applied vertex by vertex.
+    """
+    nw = Wt.shape[0]
+    acc[:, :n] = 0.0
+    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11 = (
+        acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9], acc[10], acc[11]
+    )  # fmt: skip
+    for p in range(0, nw - 1, 2):
+        u, v = Wt[p, a : a + n], Wt[p + 1, a : a + n]
+        s, t = S[p], S[p + 1]  # their 24 entries stay in registers through the loop over the block
+        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = (
+            s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11]
+        )  # fmt: skip
+        t0, t1, t2, t3, t4, t5, t6, t7, t8, t9, t10, t11 = (
+            t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], t[11]
+        )  # fmt: skip
+        for i in range(n):
+            x, y = u[i], v[i]
+            r0[i] = (r0[i] + s0 * x) + t0 * y
+            r1[i] = (r1[i] + s1 * x) + t1 * y
+            r2[i] = (r2[i] + s2 * x) + t2 * y
+            r3[i] = (r3[i] + s3 * x) + t3 * y
+            r4[i] = (r4[i] + s4 * x) + t4 * y
+            r5[i] = (r5[i] + s5 * x) + t5 * y
+            r6[i] = (r6[i] + s6 * x) + t6 * y
+            r7[i] = (r7[i] + s7 * x) + t7 * y
+            r8[i] = (r8[i] + s8 * x) + t8 * y
+            r9[i] = (r9[i] + s9 * x) + t9 * y
+            r10[i] = (r10[i] + s10 * x) + t10 * y
+            r11[i] = (r11[i] + s11 * x) + t11 * y
+    if nw % 2:
+        u, s = Wt[nw - 1, a : a + n], S[nw - 1]
+        for k in range(12):
+            for i in range(n):
+                acc[k, i] += s[k] * u[i]
+    for i in range(n):
+        m = (r0[i], r1[i], r2[i], r3[i], r4[i], r5[i], r6[i], r7[i], r8[i], r9[i], r10[i], r11[i])
+        _store(a + i, m, V, N, out, out_n)
 
 
 @_jit
 def lbs_dense(W, S, V, N, out, out_n, sums, mins) -> None:
-    """LBS from dense weights ``W`` (nv, nw), read once, row by row (in sequence when W is C-ordered)."""
-    nv, nw = W.shape
-    for j in numba.prange(nv):
-        m, total, least = _ZERO, 0.0, np.inf
-        for p in range(nw):
-            w = W[j, p]
-            m = _add(m, w, S[p])
-            total += w
-            least = min(least, w)
-        _store(j, m, total, least, V, N, out, out_n, sums, mins)
+    """LBS from dense weights ``W`` (nv, nw) as given, read once (in sequence when W is C-ordered)."""
+    nv = V.shape[0]
+    for t in numba.prange((nv + _ROWS - 1) // _ROWS):
+        a, b = t * _ROWS, min(nv, (t + 1) * _ROWS)
+        _rows(W[a:b], S, V[a:b], _part(N, a, b), out[a:b], _part(out_n, a, b), _part(sums, a, b), _part(mins, a, b))
 
 
 @_jit
 def lbs_csr(indptr, indices, data, S, V, N, out, out_n, sums, mins) -> None:
     """LBS from the CSR weights ``(indptr, indices, data)`` (duplicates add up), each stored weight read once."""
-    for j in numba.prange(V.shape[0]):
-        m, total, least = _ZERO, 0.0, np.inf
-        for p in range(indptr[j], indptr[j + 1]):
-            w = data[p]
-            m = _add(m, w, S[indices[p]])
-            total += w
-            least = min(least, w)
-        _store(j, m, total, least, V, N, out, out_n, sums, mins)
+    nv = V.shape[0]
+    for t in numba.prange((nv + _ROWS - 1) // _ROWS):
+        a, b = t * _ROWS, min(nv, (t + 1) * _ROWS)
+        _csr(
+            indptr[a : b + 1],
+            indices,
+            data,
+            S,
+            V[a:b],
+            _part(N, a, b),
+            out[a:b],
+            _part(out_n, a, b),
+            _part(sums, a, b),
+            _part(mins, a, b),
+        )
+
+
+@_jit
+def lbs_columns(Wt, S, V, N, out, out_n) -> None:
+    """LBS from the transposed dense weights ``Wt`` (nw, nv), C-ordered (a binding's own copy)."""
+    nv = V.shape[0]
+    for t in numba.prange((nv + _COLUMNS - 1) // _COLUMNS):
+        a = t * _COLUMNS
+        _columns(Wt, S, V, N, out, out_n, a, min(_COLUMNS, nv - a), np.empty((12, _COLUMNS)))
+
+
+@_jit
+def lbs_ell(C, D, S, V, N, out, out_n) -> None:
+    """LBS from fixed-width sparse weights, columns ``C`` and weights ``D`` (nv, k) each, rows padded with zeros."""
+    nv = V.shape[0]
+    for t in numba.prange((nv + _ROWS - 1) // _ROWS):
+        a, b = t * _ROWS, min(nv, (t + 1) * _ROWS)
+        _ell(C[a:b], D[a:b], S, V[a:b], _part(N, a, b), out[a:b], _part(out_n, a, b))

@@ -14,10 +14,11 @@ copying, per call.  :func:`influences` is the one rule for keeping each vertex's
 weights (pruning, glTF, the browser view).
 
 With numba installed (the ``fast`` extra), LBS runs compiled loops that read each weight once and
-keep each vertex's blend in registers, in parallel over vertices (a dense binding on one thread
-uses BLAS instead, which is faster on one core); they are compiled on first use and cached on
-disk.  ``KINLAB_NO_NUMBA=1`` in the environment, read when a binding is made, keeps to numpy and
-scipy, whose results agree with the loops' to rounding.
+keep the blends in registers, in parallel over blocks of vertices: a binding's own dense copy is
+laid out (n_weights, n_vertices) so that the loop runs in SIMD across vertices, its sparse copy
+with few non-zeros per row as fixed-width rows; weights used as given are read row by row.  They
+are compiled on first use and cached on disk.  ``KINLAB_NO_NUMBA=1`` in the environment, read
+when a binding is made, keeps to numpy and scipy, whose results agree with the loops' to rounding.
 """
 
 from __future__ import annotations
@@ -120,8 +121,7 @@ class SkinBinding:
                   (what the one-call functions use); do not change the inputs while it is in use,
                   and expect its warnings from the first product
     threads       threads of the compiled LBS loops (default: all that numba may start, i.e.
-                  ``NUMBA_NUM_THREADS``); 1 leaves the other cores to other work, and then dense
-                  weights (with ``copy``) go to BLAS, which is faster than the loop on one core
+                  ``NUMBA_NUM_THREADS``); 1 leaves the other cores to other work
 
     Attributes: ``vertices`` (nv, 3), ``weights`` (nv, nw), ``weight_index`` (n,), ``faces``
     (nf, 3) or None, ``sparse``, ``n_vertices``, ``n_bones``, ``n_weights``, ``backend`` (what runs
@@ -158,27 +158,27 @@ class SkinBinding:
         self._pivot = self._row = self._rest_normals = None  # built on first use
         self._kernels = _compiled()
         self.threads = _thread_count(threads, self._kernels)
-        if copy and not self.sparse and self.threads == 1:
-            # On one core BLAS's vectorised product beats the scalar compiled loop (benchmarks/RESULTS.md);
-            # the loop pays with several cores, or without copies (it reads W as given, in one pass).
-            self._kernels = None
-        self._M = self._Wt = None
+        self._M = self._Wt = self._ell = None
         if self.sparse:
             if copy and not converted:
                 W = W.copy()
                 W.sum_duplicates()
             self._W = W
+            if copy and self._kernels is not None:
+                self._ell = _fixed_width(W)
             # Without numba: LBS as one sparse product with the vertex folded in (lbs_matrix), 4 entries
             # per weight, which costs ~5 products to build, so only a binding that keeps its copies has it.
             if copy and self._kernels is None:
                 self._M = _expanded_csr(V, W)
-        elif self._kernels is not None:
-            self._W = np.array(W, order="C") if copy else W  # the kernel reads each row in sequence
-        else:
-            # (nw, nv): the BLAS product reads W once, in long contiguous rows, block by block.
+        elif copy or self._kernels is None:
+            # (nw, nv): both the compiled loop (vectorised across vertices) and the BLAS product read
+            # W in long contiguous rows, block by block.
             self._Wt = np.array(W.T, order="C") if copy else W.T
-            self._Vt = np.ascontiguousarray(V.T)
             self._W = self._Wt.T
+            if self._kernels is None:
+                self._Vt = np.ascontiguousarray(V.T)
+        else:
+            self._W = W  # as given: the compiled loop reads each row once (in sequence when C-ordered)
 
     @property
     def n_vertices(self) -> int:
@@ -267,18 +267,22 @@ def _linear_blend(skin: SkinBinding, T: np.ndarray, N: np.ndarray | None) -> tup
     checking = skin._unchecked is not None  # the first product yields the row sums for the check
     if skin._kernels is not None:
         nv = skin.n_vertices
-        posed, normals = np.empty((nv, 3)), np.empty((nv, 3) if N is not None else (0, 3))
-        sums, mins = (np.empty(nv), np.empty(nv)) if checking else (np.empty(0), np.empty(0))
-        Nk = N if N is not None else np.empty((0, 3))
-        if skin.sparse:
+        posed, normals = np.empty((nv, 3)), None if N is None else np.empty((nv, 3))
+        sums, mins = (np.empty(nv), np.empty(nv)) if checking else (None, None)  # None: compiled without
+        k, V = skin._kernels, skin.vertices
+        if skin._ell is not None:
+            kernel, args = k.lbs_ell, (*skin._ell, S, V, N, posed, normals)
+        elif skin.sparse:
             W = skin._W
-            kernel, args = skin._kernels.lbs_csr, (W.indptr, W.indices, W.data)
+            kernel, args = k.lbs_csr, (W.indptr, W.indices, W.data, S, V, N, posed, normals, sums, mins)
+        elif skin._Wt is not None:
+            kernel, args = k.lbs_columns, (skin._Wt, S, V, N, posed, normals)
         else:
-            kernel, args = skin._kernels.lbs_dense, (skin._W,)
-        skin._kernels.run(kernel, skin.threads, *args, S, skin.vertices, Nk, posed, normals, sums, mins)
+            kernel, args = k.lbs_dense, (skin._W, S, V, N, posed, normals, sums, mins)
+        k.run(kernel, skin.threads, *args)
         if checking:
             skin._report_first(sums, mins)
-        return posed, normals if N is not None else None
+        return posed, normals
     if skin._M is not None and N is None:
         return skin._M @ S.reshape(-1, 3), None
     # A 13th column of ones makes the blend yield each row's weight sum, for the first check.
@@ -477,6 +481,23 @@ def _expanded_csr(V: np.ndarray, W: sp.csr_matrix) -> sp.csr_matrix:
     data = (W.data[:, None] * Vh[rows]).ravel()
     indices = (4 * W.indices[:, None] + np.arange(4, dtype=W.indices.dtype)).ravel()
     return sp.csr_matrix((data, indices, 4 * W.indptr), shape=(W.shape[0], 4 * W.shape[1]))
+
+
+def _fixed_width(W: sp.csr_matrix, padding: float = 0.25) -> tuple[np.ndarray, np.ndarray] | None:
+    """W's rows as fixed-width arrays, (nv, k) columns and (nv, k) weights with k the longest row,
+    padded with zero weights on column 0 (what the compiled loop runs fastest, ~1.3x over CSR); None
+    when padding would add more than ``padding`` of W's stored entries (then the loop reads CSR)."""
+    counts = np.diff(W.indptr)
+    k = int(counts.max(initial=0))
+    if k * W.shape[0] > (1 + padding) * W.nnz:
+        return None
+    rows = np.repeat(np.arange(W.shape[0]), counts)
+    slot = np.arange(W.nnz) - W.indptr[rows]  # position of each entry within its row
+    columns = np.zeros((W.shape[0], k), W.indices.dtype)
+    weights = np.zeros((W.shape[0], k))
+    columns[rows, slot] = W.indices
+    weights[rows, slot] = W.data
+    return columns, weights
 
 
 def _stack(T: np.ndarray, weight_index: np.ndarray, nw: int) -> np.ndarray:

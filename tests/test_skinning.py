@@ -223,8 +223,7 @@ def test_binding_matches_per_bone_and_per_vertex_loops(backend, case, sparse, co
     for Wx in (W, sp.csr_matrix(W)):
         skin = kl.SkinBinding(V, Wx, col, sparse=sparse, check=False, copy=copy)
         assert skin.sparse == (sp.issparse(Wx) if sparse is None else sparse)
-        one_core_dense = copy and not skin.sparse and skin.threads == 1  # BLAS is faster there
-        assert skin.backend == ("numpy" if one_core_dense else backend)
+        assert skin.backend == backend
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)
         np.testing.assert_allclose(skin.dqs(T), ref_dqs, atol=1e-9)
         np.testing.assert_allclose(skin.lbs(T), ref_lbs, atol=1e-10)  # the lazily built product, again
@@ -297,7 +296,7 @@ def test_numba_kernel_compiles_on_first_use_and_caches_where_it_can(cache, tmp_p
         env["NUMBA_CACHE_LOCATOR_CLASSES"] = "IPythonCacheLocator"  # finds nothing outside IPython
     out = subprocess.run([sys.executable, "-c", _FIRST_USE], env=env, capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
-    cached = list(tmp_path.rglob("*lbs_csr*.nbi"))
+    cached = list(tmp_path.rglob("*lbs_ell*.nbi"))  # the kernel of a bound sparse W with rows of one width
     assert len(cached) == (cache == "dir"), cached
 
 
