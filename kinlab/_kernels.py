@@ -25,15 +25,24 @@ import numpy as np
 if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
     numba.config.THREADING_LAYER = "workqueue"  # read when numba first starts its threads
 
-_OPTIONS = {"nogil": True, "fastmath": {"contract"}, "parallel": True}
 _LOCK = threading.Lock()
 
 
-def _jit(f):
-    try:
-        return numba.njit(cache=True, **_OPTIONS)(f)
-    except RuntimeError:  # numba found no writable cache directory
-        return numba.njit(**_OPTIONS)(f)
+def _compiler(parallel: bool):
+    """The decorator compiling a kernel (``parallel``: its ``prange`` loops run on numba's threads)."""
+    options = {"nogil": True, "fastmath": {"contract"}, "parallel": parallel}
+
+    def compile_(f):
+        try:
+            return numba.njit(cache=True, **options)(f)
+        except RuntimeError:  # numba found no writable cache directory
+            return numba.njit(**options)(f)
+
+    return compile_
+
+
+_jit = _compiler(parallel=True)
+_serial = _compiler(parallel=False)  # a block of a kernel: compiled on its own, so LLVM sees its loops whole
 
 
 def max_threads() -> int:
@@ -66,14 +75,6 @@ def run(kernel, threads: int, *args) -> None:
 _ROWS = 1024  # vertices per parallel task of the per-vertex kernels
 _COLUMNS = 256  # vertices per block of lbs_columns: its (12, block) blend and two weight rows stay in L1
 _ZERO = (0.0,) * 12
-
-
-def _serial(f):
-    """A block function: compiled like the kernels, but serial (inlined by LLVM where it pays)."""
-    try:
-        return numba.njit(cache=True, nogil=True, fastmath={"contract"})(f)
-    except RuntimeError:  # numba found no writable cache directory
-        return numba.njit(nogil=True, fastmath={"contract"})(f)
 
 
 @numba.extending.register_jitable
@@ -110,25 +111,30 @@ def _store(j, m, V, N, out, out_n):
 def _rows(W, S, V, N, out, out_n, sums, mins) -> None:
     """LBS from dense ``W`` (nv, nw), row by row, the blend in registers (12 scalars)."""
     for j in range(V.shape[0]):
-        m = _ZERO
+        m, total, least = _ZERO, 0.0, np.inf
         for p in range(W.shape[1]):
-            m = _add(m, W[j, p], S[p])
+            w = W[j, p]
+            m = _add(m, w, S[p])
+            if sums is not None:  # a variant of its own (the first product only): the test costs nothing
+                total, least = total + w, min(least, w)
         _store(j, m, V, N, out, out_n)
-        if sums is not None:  # (the first product only) a second pass over the row, now in cache
-            sums[j], mins[j] = W[j].sum(), W[j].min() if W.shape[1] else np.inf
+        if sums is not None:
+            sums[j], mins[j] = total, least
 
 
 @_serial
 def _csr(indptr, indices, data, S, V, N, out, out_n, sums, mins) -> None:
     """LBS from CSR weights (duplicates add up), each stored weight read once; ``indptr`` (nv + 1,)."""
     for j in range(V.shape[0]):
-        m = _ZERO
+        m, total, least = _ZERO, 0.0, np.inf
         for p in range(indptr[j], indptr[j + 1]):
-            m = _add(m, data[p], S[indices[p]])
+            w = data[p]
+            m = _add(m, w, S[indices[p]])
+            if sums is not None:
+                total, least = total + w, min(least, w)
         _store(j, m, V, N, out, out_n)
-        if sums is not None:  # (the first product only) a second pass over the row, now in cache
-            row = data[indptr[j] : indptr[j + 1]]
-            sums[j], mins[j] = row.sum(), row.min() if row.size else np.inf
+        if sums is not None:
+            sums[j], mins[j] = total, least
 
 
 @_serial
