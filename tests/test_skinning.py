@@ -459,12 +459,68 @@ def test_threads_change_nothing_but_the_speed(backend):
     T = kl.forward_kinematics(skel)
     ref = lbs_loop(V, skel.weight_index, T, W)
     for Wx in (W, sp.csr_matrix(W)):
-        for threads in (None, 1):  # dense on one thread: BLAS
+        for threads in (None, 1):
             np.testing.assert_allclose(
                 kl.SkinBinding(V, Wx, skel.weight_index, threads=threads).lbs(T), ref, atol=1e-10
             )
     with pytest.raises(kl.KinlabValueError, match="threads: expected 1 to"):
         kl.SkinBinding(V, W, skel.weight_index, threads=0)
+
+
+def test_every_compiled_kernel_gives_the_same_bits(monkeypatch):
+    # A binding's dense copy (SIMD across vertices), dense weights as given (row by row), sparse rows of
+    # one width (fixed-width) or not (CSR), bound or as given: each kernel adds a vertex's weighted
+    # transforms in column order, one fused multiply-add each, so all agree exactly, on any number of
+    # threads, normals too.  More vertices than a block, ragged last blocks, odd and even column counts.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    rng = np.random.default_rng(12)
+    nv = 3 * 1024 + 101
+    V = rng.normal(size=(nv, 3))
+    faces = rng.integers(0, nv, (2 * nv, 3))
+    for nw in (7, 8):
+        skel = kl.Skeleton.from_joints(np.cumsum(rng.normal(size=(nw + 1, 3)), axis=0)).at(
+            rng.uniform(-40, 40, (nw, 3))
+        )
+        T = kl.forward_kinematics(skel)
+        even = random_weights(rng, nv, nw, k=3)  # 3 weights in every row
+        uneven = even.copy()
+        uneven[::2] = np.eye(nw)[rng.integers(0, nw, len(uneven[::2]))]  # half the rows have one weight
+        for W, fixed_width in ((even, True), (uneven, False)):
+            ref = lbs_loop(V, skel.weight_index, T, W)
+            results = []
+            for Wx in (W, sp.csr_matrix(W)):
+                for copy in (True, False):
+                    for threads in (1, None):
+                        skin = kl.SkinBinding(V, Wx, skel.weight_index, faces=faces, copy=copy, threads=threads)
+                        assert skin.backend == "numba"
+                        if skin.sparse and copy:  # both sparse layouts are exercised
+                            assert (skin._ell is not None) == fixed_width
+                        P, N = skin.deform(T, normals=True)
+                        np.testing.assert_allclose(P, ref, atol=1e-10)
+                        results.append((P, N))
+            for P, N in results[1:]:
+                np.testing.assert_array_equal(P, results[0][0])
+                np.testing.assert_array_equal(N, results[0][1])
+
+
+def test_fixed_width_rows_hold_exactly_the_csr_entries():
+    from kinlab.skinning import _fixed_width
+
+    rng = np.random.default_rng(13)
+    W = random_weights(rng, 500, 9, k=4)
+    W[rng.random(W.shape) < 0.03] = 0.0  # a few rows one or two short (some maybe empty)
+    csr = sp.csr_matrix(W)
+    columns, weights = _fixed_width(csr)
+    assert columns.shape == weights.shape == (500, np.diff(csr.indptr).max())
+    dense = np.zeros_like(W)
+    np.add.at(dense, (np.arange(500)[:, None].repeat(columns.shape[1], 1), columns), weights)  # padding adds 0
+    np.testing.assert_array_equal(dense, W)
+    np.testing.assert_array_equal(_fixed_width(sp.csr_matrix(np.eye(9)))[0], np.arange(9)[:, None])  # one-hot
+    lopsided = np.zeros((100, 9))
+    lopsided[:, 0] = 1.0
+    lopsided[0] = 1 / 9  # one full row: padding every other row to 9 would be 8 of every 9 entries
+    assert _fixed_width(sp.csr_matrix(lopsided)) is None
 
 
 def test_one_call_sees_weights_changed_in_place(backend):
