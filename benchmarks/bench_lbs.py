@@ -108,9 +108,9 @@ def run(quick: bool = False) -> Section:
             cands[f"kinlab SkinBinding.lbs, threads=1 (of {skin.threads}; backend {one.backend})"] = lambda b=one: (
                 b.lbs(T)
             )
-        if numba and dense:  # a binding without copies keeps the compiled loop on one thread too
+        if numba and dense:  # without copies the loop reads W as given, row by row (what the one call runs)
             loop = kl.SkinBinding(V, Wx, skel.weight_index, threads=1, copy=False)
-            cands["kinlab compiled loop on one thread (SkinBinding, copy=False)"] = lambda b=loop: b.lbs(T)
+            cands["kinlab SkinBinding(copy=False) on one thread: W as given, row by row"] = lambda b=loop: b.lbs(T)
         if skin.backend == "numba":
             fallback = without_numba(lambda Wx=Wx: kl.SkinBinding(V, Wx, skel.weight_index))
             cands["kinlab SkinBinding.lbs, numpy/scipy fallback (KINLAB_NO_NUMBA=1)"] = lambda b=fallback: b.lbs(T)
