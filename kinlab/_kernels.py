@@ -51,7 +51,14 @@ def max_threads() -> int:
 
 
 def run(kernel, threads: int, *args) -> None:
-    """``kernel(*args)`` on ``threads`` threads (1 .. :func:`max_threads`), one caller at a time."""
+    """``kernel(*args)`` on ``threads`` threads (1 .. :func:`max_threads`), one caller at a time.
+
+    On one thread the kernel's serial twin runs instead, in the calling thread (no pool, no lock):
+    the parallel loop's dispatch and its blocks' boundaries cost ~10% there.
+    """
+    if threads == 1:
+        _SERIAL[kernel](*args)
+        return
     with _LOCK:
         before = numba.get_num_threads()
         numba.set_num_threads(threads)
@@ -193,6 +200,14 @@ def _columns(Wt, S, V, N, out, out_n, a, n, acc) -> None:
         _store(a + i, m, V, N, out, out_n)
 
 
+@_serial
+def _columns_all(Wt, S, V, N, out, out_n) -> None:
+    """:func:`lbs_columns` on the calling thread."""
+    acc = np.empty((12, _COLUMNS))
+    for a in range(0, V.shape[0], _COLUMNS):
+        _columns(Wt, S, V, N, out, out_n, a, min(_COLUMNS, V.shape[0] - a), acc)
+
+
 @_jit
 def lbs_dense(W, S, V, N, out, out_n, sums, mins) -> None:
     """LBS from dense weights ``W`` (nv, nw) as given, read once (in sequence when W is C-ordered)."""
@@ -238,3 +253,7 @@ def lbs_ell(C, D, S, V, N, out, out_n) -> None:
     for t in numba.prange((nv + _ROWS - 1) // _ROWS):
         a, b = t * _ROWS, min(nv, (t + 1) * _ROWS)
         _ell(C[a:b], D[a:b], S, V[a:b], _part(N, a, b), out[a:b], _part(out_n, a, b))
+
+
+# Each kernel's serial twin, for one thread: the block functions take whole arrays as well.
+_SERIAL = {lbs_dense: _rows, lbs_csr: _csr, lbs_ell: _ell, lbs_columns: _columns_all}
