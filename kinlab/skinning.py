@@ -485,7 +485,7 @@ def _expanded_csr(V: np.ndarray, W: sp.csr_matrix) -> sp.csr_matrix:
 
 def _fixed_width(W: sp.csr_matrix, padding: float = 0.25) -> tuple[np.ndarray, np.ndarray] | None:
     """W's rows as fixed-width arrays, (nv, k) columns and (nv, k) weights with k the longest row,
-    padded with zero weights on column 0 (what the compiled loop runs fastest, ~1.3x over CSR); None
+    padded with zero weights on column 0 (the compiled loop runs them ~1.2x faster than CSR); None
     when padding would add more than ``padding`` of W's stored entries (then the loop reads CSR)."""
     counts = np.diff(W.indptr)
     k = int(counts.max(initial=0))
