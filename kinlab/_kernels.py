@@ -158,9 +158,10 @@ def _ell(C, D, S, V, N, out, out_n) -> None:
 def _columns(Wt, S, V, N, out, out_n, a, n, acc) -> None:
     """Vertices ``a .. a+n-1`` from the weights' transpose ``Wt`` (nw, nv), C-ordered: vectorised across vertices.
 
-    ``acc`` (12, >= n) receives the block's blends, row ``k`` entry ``k`` of every vertex's 12, two
-    weights columns at a time (each pass reads and writes ``acc`` once for 24 multiply-adds per vertex,
-    in SIMD registers), then they are applied vertex by vertex.
+    ``acc`` (12, >= n) is scratch: row ``k`` gathers entry ``k`` (S's layout) of the block's blends,
+    two weights columns per pass (a pass reads and writes ``acc`` once for 24 multiply-adds per
+    vertex, SIMD across vertices, the 24 transform entries in registers); then each vertex's blend is
+    applied to it.
     """
     nw = Wt.shape[0]
     acc[:, :n] = 0.0
