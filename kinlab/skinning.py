@@ -539,7 +539,7 @@ def dual_quaternion_skinning(
 
 def _bind(V: ArrayLike, skeleton: Skeleton, W: ArrayLike | sp.spmatrix, check: bool) -> SkinBinding:
     """A binding for one call: W must have the skeleton's columns; nothing is copied."""
-    V = as_array(V, "V", (None, 3))
+    V = as_array(V, "V", (None, 3), finite=False)  # the binding checks the values: one pass over V
     _as_weights(W, V.shape[0], skeleton.n_weights, finite=False)  # the shape errors name the skeleton
     return SkinBinding(V, W, skeleton.weight_index, check=check, copy=False)
 
