@@ -12,7 +12,7 @@ import pytest
 
 from kinlab.grading import SpecError, load_assignment
 from kinlab.grading.sandbox import Limits
-from kinlab.grading.spec import KEYS, REQUIRED, keys_table
+from kinlab.grading.spec import ARGUMENTS, KEYS, REQUIRED, keys_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -180,6 +180,10 @@ def test_readme_keys_command_and_table_agree():
             assert row in r.stdout
     for key in KEYS["case"]:
         assert f"`{key}`" in r.stdout
+    for arg in ARGUMENTS.values():  # the argument names kinlab builds, as the runner and the cases read them
+        printed = r.stdout.split("### arguments", 1)[1].splitlines()
+        row = next(line for line in printed if line.startswith(f"| `{arg.name}` |"))
+        assert row in section, f"README's instructor section lacks (or differs from) the row:\n{row}"
     required = [k.name for t in KEYS.values() for k in t.values() if k.default is REQUIRED]
     assert "cases" in required
 

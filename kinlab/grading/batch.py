@@ -163,25 +163,8 @@ def grade_batch(
         target = out / student / "results.json"
         if not force and _finished(target, path, assignment, fingerprint):
             progress.step(student, "already graded")
-            return
-        if stop.is_set():
-            return
-        # Each grading runs student code as a uid of its own (as root), so they cannot touch each
-        # other.  The grader's own failure (not the student's: theirs are graded) is tried once
-        # more before it is recorded, since a loaded machine can fail one start of a helper process.
-        for attempt in (1, 2):
-            try:
-                results = grade_submission(path, assignment)
-                break
-            except Exception as exc:  # one broken submission (or grader bug) never stops the batch
-                results = grader_failure(exc, assignment.max_score)
-                if attempt == 1:
-                    progress.say(f"{student}: the grader failed ({type(exc).__name__}: {exc}); trying once more")
-        if stop.is_set():  # killed half-way: not a grade
-            return
-        write_results(results, target)
-        progress.notes(results)
-        progress.step(student, f"{results['score']:g} / {results['max_score']:g}")
+        elif not stop.is_set():
+            _grade_one(student, path, target, assignment, progress, stop)
 
     pool = ThreadPoolExecutor(max_workers=max(jobs, 1))
     pending = {pool.submit(one, s, p) for s, p in subs.items()}
@@ -191,25 +174,51 @@ def grade_batch(
             for fut in done:
                 fut.result()
     except KeyboardInterrupt:
-        main = threading.current_thread() is threading.main_thread()
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None  # a second Ctrl-C waits too
-        try:
-            stop.set()
-            Sandbox.stop_all()
-            pool.shutdown(wait=True, cancel_futures=True)
-            progress.close()
-            book = write_gradebook(out, assignment, list(subs), people)
-        finally:
-            if main:
-                signal.signal(signal.SIGINT, previous)
-        graded = sum((out / s / "results.json").exists() for s in subs)
-        raise BatchInterrupted(
-            f"{graded} of {len(subs)} submissions have results; gradebook of those: {book}. "
-            "Run the same command again to grade the rest (what is graded is kept)."
-        ) from None
+        raise _interrupted(pool, stop, progress, out, assignment, subs, people) from None
     pool.shutdown()
     progress.close()
     return write_gradebook(out, assignment, list(subs), people)
+
+
+def _grade_one(student: str, path: Path, target: Path, assignment: Assignment, progress: _Progress,
+               stop: threading.Event) -> None:  # fmt: skip
+    """Grade one submission into ``target`` (nothing is written once ``stop`` is set: killed half-way)."""
+    # Each grading runs student code as a uid of its own (as root), so they cannot touch each
+    # other.  The grader's own failure (not the student's: theirs are graded) is tried once
+    # more before it is recorded, since a loaded machine can fail one start of a helper process.
+    for attempt in (1, 2):
+        try:
+            results = grade_submission(path, assignment)
+            break
+        except Exception as exc:  # one broken submission (or grader bug) never stops the batch
+            results = grader_failure(exc, assignment.max_score)
+            if attempt == 1:
+                progress.say(f"{student}: the grader failed ({type(exc).__name__}: {exc}); trying once more")
+    if stop.is_set():
+        return
+    write_results(results, target)
+    progress.notes(results)
+    progress.step(student, f"{results['score']:g} / {results['max_score']:g}")
+
+
+def _interrupted(pool, stop, progress, out, assignment, subs, people) -> BatchInterrupted:
+    """After Ctrl-C: stop the gradings at once, write the gradebook of what is done, say how to resume."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None  # a second Ctrl-C waits too
+    try:
+        stop.set()
+        Sandbox.stop_all()
+        pool.shutdown(wait=True, cancel_futures=True)
+        progress.close()
+        book = write_gradebook(out, assignment, list(subs), people)
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, previous)
+    graded = sum((out / s / "results.json").exists() for s in subs)
+    return BatchInterrupted(
+        f"{graded} of {len(subs)} submissions have results; gradebook of those: {book}. "
+        "Run the same command again to grade the rest (what is graded is kept)."
+    )
 
 
 def write_gradebook(

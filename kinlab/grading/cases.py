@@ -18,13 +18,12 @@ import numpy as np
 from ..kinematics import forward_kinematics, transformed_tips
 from ..rigs.demo import demo_rig
 from ..skeleton import Skeleton
-from .spec import KEYS, Case, FunctionSpec, SpecError
+from .spec import ARGUMENTS, KEYS, Case, FunctionSpec, SpecError
 
 __all__ = ["SKELETON_FIELDS", "build_inputs", "decode_keyframes", "decode_skeleton", "encode_skeleton"]
 
 SKELETON_FIELDS = ("parent", "rest_T", "length", "weight_index", "xzx", "xzx_min", "xzx_max")
-_COMPOSITE = ("skeleton", "keyframes", "f", "grad_f", "proj_z")  # arguments rebuilt from several arrays
-_NEEDS_RIG = {"skeleton", "V", "T", "W", "A", "b", "xb0", "z", "f", "grad_f", "proj_z"}
+_NEEDS_RIG = {a.name for a in ARGUMENTS.values() if a.rig}
 
 
 def encode_skeleton(skel: Skeleton, prefix: str = "skeleton") -> dict[str, np.ndarray]:
@@ -132,7 +131,7 @@ def _ik(recipe, args, rig, skel, rng, scale, out) -> None:
 def _literals(recipe: dict[str, Any], args: tuple[str, ...], out: dict[str, Any], where: str) -> None:
     """Arguments kinlab does not know: literal values from the case."""
     for name in args:
-        if name in out or name in _COMPOSITE:
+        if name in out or (name in ARGUMENTS and ARGUMENTS[name].composite):
             continue
         if name not in recipe:
             raise SpecError(f"{where}: no value for argument {name!r}; add {name} = <literal value> to the case")

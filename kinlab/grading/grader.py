@@ -151,20 +151,8 @@ def grade_submission(
     """
     t_start = time.monotonic()
     hidden = hidden and assignment.hidden_loaded
-    for hid in (False, True) if hidden else (False,):
-        stale = stale_cases(assignment, hid)
-        if stale:
-            folder = "hidden" if hid else "public"
-            raise GraderError(
-                f"the stored {folder} cases are out of date with {assignment.root / 'assignment.toml'} "
-                f"({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''}); "
-                f"run `kinlab assignment build {assignment.root}` (and remake the Gradescope bundle)"
-            )
-    data = [load_cases(assignment, False)]
-    if hidden and any(c.hidden for f in assignment.functions.values() for c in f.cases):
-        data.append(load_cases(assignment, True))
-    inputs = {k: v for d in data for k, v in d[0].items()}
-    expected = {k: v for d in data for k, v in d[1].items()}
+    _refuse_stale(assignment, hidden)
+    inputs, expected = _case_arrays(assignment, hidden)
     functions = [f for f in assignment.functions.values() if only is None or f.name in only]
     header: list[str] = [f"{assignment.title}: kinlab {__version__} autograder"]
     graded = {f.name: [c for c in f.cases if hidden or not c.hidden] for f in functions}
@@ -174,6 +162,50 @@ def grade_submission(
         header.append(say("unreadable", reason=exc))
         return _results(assignment, graded, {}, header, t_start, None)
     header.append(say("submission", name=submission.path.name, sha=submission.sha256[:12]))
+    outcomes, import_errors, notes = _grade_functions(submission, assignment, functions, graded, inputs, expected, log)
+    if import_errors:
+        header.append(say("top_level_errors"))
+        header += [_indent(e) for e in import_errors]
+    results = _results(assignment, graded, outcomes, header, t_start, submission)
+    results["extra_data"]["instructor_notes"] = notes
+    return results
+
+
+def _refuse_stale(assignment: Assignment, hidden: bool) -> None:
+    """A GraderError when the stored cases were built from another assignment.toml or solution."""
+    for hid in (False, True) if hidden else (False,):
+        stale = stale_cases(assignment, hid)
+        if stale:
+            folder = "hidden" if hid else "public"
+            raise GraderError(
+                f"the stored {folder} cases are out of date with {assignment.root / 'assignment.toml'} "
+                f"({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''}); "
+                f"run `kinlab assignment build {assignment.root}` (and remake the Gradescope bundle)"
+            )
+
+
+def _case_arrays(assignment: Assignment, hidden: bool) -> tuple[dict, dict]:
+    """Every graded case's inputs and reference outputs, by case key (the hidden ones with ``hidden``)."""
+    data = [load_cases(assignment, False)]
+    if hidden and any(c.hidden for f in assignment.functions.values() for c in f.cases):
+        data.append(load_cases(assignment, True))
+    return {k: v for d in data for k, v in d[0].items()}, {k: v for d in data for k, v in d[1].items()}
+
+
+def _limits(spec: FunctionSpec, assignment: Assignment) -> Limits:
+    """The sandbox's limits for one function: CPU seconds per case, wall clock only a generous guard."""
+    return Limits(
+        wall=max(3 * spec.time_limit, spec.time_limit + 10), import_wall=assignment.import_time_limit,
+        cpu=spec.time_limit, memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
+    )  # fmt: skip
+
+
+def _grade_functions(submission, assignment, functions, graded, inputs, expected, log) -> tuple[dict, list, list]:
+    """Run each function's cases in the sandbox: (outcomes by function, top-level errors, instructor notes).
+
+    A top-level statement stopped at its limit is not run again for the next functions (only what
+    came before it), and a top-level failure that leaves nothing to grade is not repeated either.
+    """
     outcomes: dict[str, list[dict]] = {}
     notes: list[str] = []  # for the instructor (console, batch log, extra_data), never in students' output
     with Sandbox() as sandbox:
@@ -188,16 +220,12 @@ def grade_submission(
         import_errors: list[str] = []
         for spec in functions:
             cases = graded[spec.name]
-            if import_failure is None:
+            child = import_failure
+            if child is None:
                 if log:
                     log(f"  {spec.name} ...")
-                limits = Limits(
-                    wall=max(3 * spec.time_limit, spec.time_limit + 10), import_wall=assignment.import_time_limit,
-                    cpu=spec.time_limit,  # per case: CPU seconds are the limit, wall clock a generous guard
-                    memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
-                )  # fmt: skip
-                child = sandbox.run(sandbox_job(spec, assignment, cases), {c.key: inputs[c.key] for c in cases},
-                                    chunks, limits)  # fmt: skip
+                job = sandbox_job(spec, assignment, cases)
+                child = sandbox.run(job, {c.key: inputs[c.key] for c in cases}, chunks, _limits(spec, assignment))
                 stopped_at = child.files.get(IMPORTED, {}).get("stopped_at")
                 if stopped_at is not None:  # the next functions run only what came before it: no second wait
                     chunks = chunks[:stopped_at]
@@ -205,20 +233,13 @@ def grade_submission(
                     import_failure = child
                 elif not import_errors and IMPORTED in child.files:
                     import_errors = list(child.files[IMPORTED].get("errors", []))[:5]
-            else:
-                child = import_failure
             outcomes[spec.name] = _outcomes(spec, cases, child, inputs, expected, assignment, import_errors)
             audit.add_likely_causes(assignment, spec, cases, child, outcomes[spec.name])
         import_note = sandbox.import_note()  # after the first run: it knows the submission's imports
         if import_note:
             notes.append(import_note)
         _note_once(sandbox.closed_note())
-    if import_errors:
-        header.append(say("top_level_errors"))
-        header += [_indent(e) for e in import_errors]
-    results = _results(assignment, graded, outcomes, header, t_start, submission)
-    results["extra_data"]["instructor_notes"] = notes
-    return results
+    return outcomes, import_errors, notes
 
 
 _SAID: set[str] = set()  # instructor notes already given by this process (a batch says each once)

@@ -32,13 +32,12 @@ import numpy as np
 from .cases import decode_keyframes, decode_skeleton
 from .messages import say
 from .protocol import IMPORTED, MISSING, CaseOutcome, Job, case_file
+from .spec import argument_kind
 from .submission import source_lines
 
 __all__ = ["ForbiddenCall", "call_case", "load_submission", "resolve", "run_job"]
 
 SUBMISSION = "submission"
-_KINDS = {"skeleton": "skeleton", "keyframes": "keyframes", "f": "objective", "grad_f": "gradient",
-          "proj_z": "projection", "max_iters": "int", "t": "float", "max_step": "float"}  # fmt: skip
 
 
 class ForbiddenCall(BaseException):
@@ -286,7 +285,7 @@ def make_args(job: Job, inputs: dict[str, np.ndarray], reference: Callable[[str]
     args = []
     objective = None
     for name in job.args:
-        kind = _KINDS.get(name, "array")
+        kind = argument_kind(name)
         if kind == "skeleton":
             args.append(decode_skeleton(inputs))
         elif kind == "keyframes":

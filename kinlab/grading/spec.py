@@ -28,7 +28,9 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = [
+    "ARGUMENTS",
     "KEYS",
+    "Argument",
     "Assignment",
     "Case",
     "FunctionSpec",
@@ -275,6 +277,57 @@ KEYS: dict[str, dict[str, Key]] = {
 CASE_FIELDS = frozenset(KEYS["case"]) - {"ARG"}
 
 
+@dataclass(frozen=True)
+class Argument:
+    """An argument name kinlab knows: what the graded function is handed for it, and from what.
+
+    kind  how the student process rebuilds it from the case's arrays: "array" (a fresh copy),
+          "float", "int", "skeleton", "keyframes", or "objective" / "gradient" / "projection"
+          (the three functions of the reference ``end_effectors_objective_and_gradient``)
+    rig   built from the case's rig (the case must name one)
+    """
+
+    name: str
+    kind: str
+    doc: str
+    rig: bool = False
+
+    @property
+    def composite(self) -> bool:
+        """Rebuilt from several stored arrays (or from a reference), never stored under its own name."""
+        return self.kind in ("skeleton", "keyframes", "objective", "gradient", "projection")
+
+
+ARGUMENTS: dict[str, Argument] = {
+    a.name: a
+    for a in (
+        Argument("skeleton", "skeleton", "the case's rig as a kinlab.Skeleton, posed by `pose`", rig=True),
+        Argument("xzx", "array", "(3,) twist-bend-twist degrees, from the case's `xzx`"),
+        Argument("keyframes", "keyframes", "[(time, (3,) values), ...] from `keyframes` / `n_keys`"),
+        Argument("t", "float", "the query time, from `t`"),
+        Argument("V", "array", "(nv, 3) rest vertices of the rig's mesh (every `vertex_stride`-th)", rig=True),
+        Argument("W", "array", "(nv, n) skinning weights: the rig's, or random (`weights`)", rig=True),
+        Argument("T", "array", "(n, 4, 4) posed transforms of the case's pose", rig=True),
+        Argument("A", "array", "(3n,) pose, from `A`", rig=True),
+        Argument("b", "array", "(k,) end-effector bone indices, from `b`", rig=True),
+        Argument("xb0", "array", "(k, 3) goal tips of `b`, posed by `goal_seed`", rig=True),
+        Argument("z", "array", "(3n,) pose where the search starts, from `z`", rig=True),
+        Argument("dz", "array", "(3n,) search direction, from `dz`", rig=True),
+        Argument("f", "objective", "the reference objective of (skeleton, b, xb0): f(z) -> float", rig=True),
+        Argument("grad_f", "gradient", "its gradient: grad_f(z) -> (3n,)", rig=True),
+        Argument("proj_z", "projection", "its projection onto the joint limits: proj_z(z) -> (3n,)", rig=True),
+        Argument("max_step", "float", "the first step of the line search, from `max_step`"),
+        Argument("max_iters", "int", "the iterations of gradient descent, from `max_iters`"),
+    )
+}
+
+
+def argument_kind(name: str) -> str:
+    """How argument ``name`` is handed over: its :data:`ARGUMENTS` kind, or "array" for a literal one."""
+    known = ARGUMENTS.get(name)
+    return "array" if known is None else known.kind
+
+
 def default(key: str, table: str = "[assignment]") -> Any:
     """The default value of ``key`` in ``table`` (what the sandbox's limits start from)."""
     return KEYS[table][key].default
@@ -287,6 +340,16 @@ def keys_table() -> str:
         out += [f"### {table}", "", "| key | kind | default | range | meaning |", "| --- | --- | --- | --- | --- |"]
         out += [f"| `{k.name}` | {k.kind} | {k.default_text} | {k.range_text} | {k.doc} |" for k in keys.values()]
         out.append("")
+    out += [
+        "### arguments (`args`)",
+        "",
+        "An argument of another name takes its literal value from each case (`ARG` above).",
+        "",
+        "| argument | handed over as | from |",
+        "| --- | --- | --- |",
+    ]
+    out += [f"| `{a.name}` | {a.kind} | {a.doc}{' (needs `rig`)' if a.rig else ''} |" for a in ARGUMENTS.values()]
+    out.append("")
     return "\n".join(out)
 
 
