@@ -21,7 +21,20 @@ SAMPLES = {"reason": "no such file", "name": "kinematics.py", "sha": "0123456789
            "kb": 16, "memory_mb": 2048,
            "callees": "euler_angles_to_transform", "error": "ValueError: bad", "limit": 5.0, "signal": "SIGBUS",
            "status": 3, "time": "3 ms", "got": 12.5, "most": 20, "hidden": 7.5,
-           "when": "shown after the due date"}  # fmt: skip
+           "when": "shown after the due date",
+           # the reasons of a wrong result, and the description of a call
+           "output": "grad_f", "label": "the result", "want_shape": (12,), "got_shape": (4, 3),
+           "hint": " (transposed?)", "count": 3, "size": 160, "first": (0, 1, 2), "atol": 1e-8, "rtol": 1e-6,
+           "dtype": "float32", "where": "In [3]", "got_text": "0.5", "want_text": "0.25", "error_text": "0.25",
+           "more": 4, "sigma": 0.125, "want": 0.25, "f0": 2.5, "f1": 1.5, "max_step": 1.0, "twice": 0.25, "j": 7,
+           "value": 95.5, "lo": -45, "hi": 90, "e0": 2.5, "e": 0.5, "reference": " (the reference reaches 1e-12)",
+           "gaps": "0.1, 0.2", "e_ref": 1e-12, "args": "skeleton", "rig": "robot-arm", "n": 7, "posed": " (posed)",
+           "keys": "(0, [1, 2, 3])", "arg": "xzx", "bones": [6], "shape": (10, 3), "values": [10, 20, 30],
+           "callee": "kinlab.forward_kinematics", "what": "slerp", "type": "list", "text": "[1, 2]"}  # fmt: skip
+# Parts of a line that the feedback assembles (a reason after "Wrong result:", a row of values, an
+# argument of the call, what a value is): phrases, not sentences of their own.
+PHRASES = ("wrong_", "row_", "label_", "hint_", "arg_", "value_", "returned_", "forbidden_call",
+           "statement_failed", "called")  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -47,8 +60,11 @@ def test_every_message_renders_as_whole_sentences(name):
     text = say(name, **{f: SAMPLES[f] for f in fields})
     assert "{" not in text and "  " not in text.strip()
     words = re.findall(r"[\w']+", text.lower())
-    assert not any(a == b for a, b in itertools.pairwise(words)), text  # no doubled word ("the process the cases")
-    if name.startswith(("stop_", "ended_", "no_network", "top_level_timeout")):  # they complete a sentence
+    doubled = [a for a, b in itertools.pairwise(words) if a == b and len(a) > 1 and a.isalpha()]  # not "f: f(z)"
+    assert not doubled, text  # no doubled word ("the process the cases")
+    if name.startswith(PHRASES):
+        assert not text.endswith("."), text  # the line that holds it is punctuated where it is assembled
+    elif name.startswith(("stop_", "ended_", "no_network", "top_level_timeout")):  # they complete a sentence
         assert text[0].islower() and not text.endswith("."), text
         for subject in ("Your file's top-level code {stop}.", "No result: the process that ran the cases {stop}."):
             assert "code the" not in subject.format(stop=text) and "cases the" not in subject.format(stop=text)

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..kinematics import transformed_tips
 from .cases import decode_skeleton
+from .messages import say
 from .spec import Case, FunctionSpec
 
 __all__ = ["compare_arrays", "describe_call", "judge"]
@@ -53,16 +54,16 @@ def compare_arrays(
     rtol and atol are widened to at least :func:`resolution` (times the largest |expected| for atol).
     """
     if got is None:
-        return f"{label}: nothing came back"
+        return say("wrong_nothing", label=label)
     if got.shape != want.shape:
         hint = ""
         if got.size == want.size:
-            hint = " (the right number of entries: reshape it)"
+            hint = say("hint_reshape")
         elif got.shape[::-1] == want.shape:
-            hint = " (transposed?)"
-        return f"{label}: expected shape {want.shape}, returned shape {got.shape}{hint}"
+            hint = say("hint_transposed")
+        return say("wrong_shape", label=label, want_shape=want.shape, got_shape=got.shape, hint=hint)
     if got.dtype == bool:
-        return f"{label}: returned booleans (dtype bool); expected numbers"
+        return say("wrong_bool", label=label)
     dtype, coarse = got.dtype, resolution(got.dtype)
     if coarse:
         scale = float(np.max(np.abs(want[np.isfinite(want)]), initial=0.0))
@@ -71,33 +72,30 @@ def compare_arrays(
     nan = np.isnan(got) & ~np.isnan(want)
     if nan.any():
         first = tuple(int(i) for i in np.argwhere(nan)[0])
-        return f"{label}: returned NaN in {int(nan.sum())} of {got.size} entries (first at index {first})"
+        return say("wrong_nan", label=label, count=int(nan.sum()), size=got.size, first=first)
     inf = np.isinf(got) & ~np.isinf(want)
     if inf.any():
         first = tuple(int(i) for i in np.argwhere(inf)[0])
-        return f"{label}: returned inf in {int(inf.sum())} of {got.size} entries (first at index {first})"
+        return say("wrong_inf", label=label, count=int(inf.sum()), size=got.size, first=first)
     err = np.abs(got - want)
     bad = ~(err <= atol + rtol * np.abs(want))
     if not bad.any():
         return None
     idx = np.argwhere(bad)
-    precision = f"; returned {dtype}, compared at {dtype} precision" if coarse else ""
-    lines = [
-        f"{label}: {int(bad.sum())} of {got.size} entries differ by more than atol={atol:g} + "
-        f"rtol={rtol:g}·|expected|{precision}"
-    ]
+    precision = say("wrong_precision", dtype=dtype) if coarse else ""
+    lines = [say("wrong_values", label=label, count=int(bad.sum()), size=got.size, atol=atol, rtol=rtol) + precision]
     for i in idx[:_SHOW]:
         i = tuple(int(v) for v in i)
         where = str(list(i)) if i else "value"
         if hidden:
-            lines.append(f"    {where}: returned {_fmt(got[i])}")
+            lines.append(say("row_returned", where=where, got_text=_fmt(got[i])))
         else:
             w, g = _pair(want[i], got[i])
-            lines.append(f"    {where}: expected {w}, returned {g} (error {_fmt(err[i])})")
+            lines.append(say("row_expected", where=where, want_text=w, got_text=g, error_text=_fmt(err[i])))
     if len(idx) > _SHOW:
-        lines.append(f"    ... and {len(idx) - _SHOW} more")
+        lines.append(say("row_more", more=len(idx) - _SHOW))
     if hidden:
-        lines.append("    (a hidden case: expected values are not shown)")
+        lines.append(say("row_hidden"))
     return "\n".join(lines)
 
 
@@ -108,27 +106,29 @@ def describe_call(spec: FunctionSpec, case: Case, inputs: dict[str, np.ndarray])
         if name == "skeleton":
             n = len(inputs["skeleton.parent"])
             rig = case.recipe.get("rig", "")
-            parts.append(f"skeleton = {rig} rig with {n} bones" + (" (posed)" if inputs["skeleton.xzx"].any() else ""))
+            posed = say("arg_posed") if inputs["skeleton.xzx"].any() else ""
+            parts.append(say("arg_skeleton", rig=rig, n=n, posed=posed))
         elif name == "keyframes":
             k = inputs["keyframes.t"]
             if case.hidden:
-                parts.append(f"keyframes = {len(k)} keys")
+                parts.append(say("arg_keys", n=len(k)))
             else:
                 keys = ", ".join(
                     f"({t:g}, {np.round(v, 4).tolist()})" for t, v in zip(k, inputs["keyframes.values"], strict=True)
                 )
-                parts.append(f"keyframes = [{keys}]")
+                parts.append(say("arg_keyframes", keys=keys))
         elif name in ("f", "grad_f", "proj_z"):
-            parts.append(f"{name} = the reference {name} for bones {inputs['b'].tolist()}")
+            parts.append(say("arg_reference", arg=name, bones=inputs["b"].tolist()))
         else:
             a = inputs[name]
             if case.hidden or a.size > 12:
-                parts.append(f"{name} = array of shape {a.shape}" if a.ndim else f"{name} = a number")
+                parts.append(say("arg_shape", arg=name, shape=a.shape) if a.ndim else say("arg_number", arg=name))
             else:
-                parts.append(f"{name} = {np.round(a, 6).tolist()}")
+                parts.append(say("arg_values", arg=name, values=np.round(a, 6).tolist()))
     args = ", ".join(spec.args)
-    details = "".join(f"\n    {p}" for p in parts)
-    return f"Called {spec.name}({args}) with{details}" if parts else f"Called {spec.name}()"
+    if not parts:
+        return say("called_nothing", function=spec.name)
+    return "\n".join([say("called", function=spec.name, args=args), *parts])
 
 
 def judge(
@@ -145,21 +145,19 @@ def judge(
         problems = []
         for key, want in expected.items():
             rtol, atol = spec.tolerance(key)
-            label = "the result" if key == "value" else f"{key}(a) at the probe poses"
+            label = say("label_result") if key == "value" else say("label_probes", output=key)
             msg = compare_arrays(label, got.get(key), want, rtol, atol, hidden)
             if msg:
                 problems.append(msg)
         return "\n".join(problems) or None
     if spec.check == "skeleton":
         if bool(got.get("same_object", False)):
-            return "returned the input skeleton itself; expected a new copy (the input must not change)"
-        msg = compare_arrays(
-            "the input skeleton's xzx after the call", got.get("input_xzx"), inputs["skeleton.xzx"], 0, 0, False
-        )
+            return say("wrong_same_object")
+        msg = compare_arrays(say("label_input_xzx"), got.get("input_xzx"), inputs["skeleton.xzx"], 0, 0, False)
         if msg:
-            return msg + "\n    (the input skeleton must not be modified)"
+            return f"{msg}\n{say('row_input_changed')}"
         return compare_arrays(
-            "the returned skeleton's xzx", got.get("xzx"), expected["xzx"], *spec.tolerance("xzx"), hidden
+            say("label_returned_xzx"), got.get("xzx"), expected["xzx"], *spec.tolerance("xzx"), hidden
         )
     if spec.check == "line_search":
         return _judge_line_search(spec, inputs, expected, got, reference)
@@ -176,32 +174,29 @@ def _objective(inputs: dict[str, np.ndarray], reference: Callable[[str], Callabl
 def _judge_line_search(spec, inputs, expected, got, reference) -> str | None:
     """The course's line search: σ = max_step·2^-k, the first (largest) such step that lowers f, or 0 when none does."""
     if "value" not in got:
-        return "nothing came back"
+        return say("wrong_nothing", label=say("label_result"))
     sigma, max_step = float(got["value"]), float(inputs["max_step"])
     want = float(expected["value"])
     f, _, proj = _objective(inputs, reference)
     z, dz = inputs["z"], inputs["dz"]
     f0 = f(z)
     if not np.isfinite(sigma):
-        return f"returned σ = {sigma}; expected a finite step length"
+        return say("wrong_sigma_not_finite", sigma=sigma)
     if sigma == 0.0:
         if want == 0.0:
             return None
         f1 = f(proj(z + want * dz))
-        return f"returned σ = 0, but σ = max_step·2^-k lowers f for some k (σ = {want:g}: f goes {f0:.6g} -> {f1:.6g})"
+        return say("wrong_sigma_zero", want=want, f0=f0, f1=f1)
     k = np.log2(max_step / sigma) if sigma > 0 else np.nan
     slack = max(1e-9, resolution(got["value"].dtype) / np.log(2))  # a float32 σ is max_step·2^-k to float32's digits
     if not (sigma > 0 and abs(k - round(k)) < slack and round(k) >= 0):
-        return f"returned σ = {sigma:g}; expected max_step·2^-k = {max_step:g}·2^-k for a whole k >= 0 (or 0)"
+        return say("wrong_sigma_not_halved", sigma=sigma, max_step=max_step)
     sigma = max_step * 2.0 ** -round(k)  # the step it stands for (a float32 σ is rounded)
     f1 = f(proj(z + sigma * dz))
     if not f1 < f0:
-        return f"returned σ = {sigma:g}, but it does not lower f: f(proj(z + σ·dz)) = {f1:.6g} >= f(z) = {f0:.6g}"
+        return say("wrong_sigma_no_decrease", sigma=sigma, f0=f0, f1=f1)
     if round(k) > 0 and f(proj(z + 2 * sigma * dz)) < f0:
-        return (
-            f"returned σ = {sigma:g}, but the larger step 2σ = {2 * sigma:g} (tried first) already lowers f; "
-            "halve only until f decreases"
-        )
+        return say("wrong_sigma_too_small", sigma=sigma, twice=2 * sigma)
     return None
 
 
@@ -209,29 +204,26 @@ def _judge_descent(spec, inputs, expected, got, reference, hidden) -> str | None
     """IK has many solutions: judge feasibility, energy decrease and the energy reached, not angles."""
     z0 = inputs["z"]
     if "value" not in got:
-        return "nothing came back"
+        return say("wrong_nothing", label=say("label_result"))
     z = got["value"].astype(np.float64)
     if z.shape != z0.shape:
-        return f"the returned pose: expected shape {z0.shape}, returned shape {z.shape}"
+        return say("wrong_pose_shape", want_shape=z0.shape, got_shape=z.shape)
     if not np.isfinite(z).all():
-        return f"the returned pose has NaN or inf in {int((~np.isfinite(z)).sum())} entries"
+        return say("wrong_pose_not_finite", count=int((~np.isfinite(z)).sum()))
     skel = decode_skeleton(inputs)
     f, _, _ = _objective(inputs, reference)
     lo, hi = skel.xzx_min.ravel(), skel.xzx_max.ravel()
     out = (z < lo - 1e-9) | (z > hi + 1e-9)
     if out.any():
         j = int(np.argmax(out))
-        return f"the returned pose breaks the joint limits: a[{j}] = {z[j]:.6g} is outside [{lo[j]:g}, {hi[j]:g}]"
+        return say("wrong_pose_limits", j=j, value=z[j], lo=lo[j], hi=hi[j])
     rtol, atol = spec.tolerance("energy")
     e0, e, e_ref = f(z0), f(z), f(expected["value"])
     if e > e0 + 1e-12:
-        return f"the energy went up: E(start) = {e0:.6g}, E(returned) = {e:.6g}"
+        return say("wrong_energy_up", e0=e0, e=e)
     if e > e_ref * (1 + rtol) + atol:
-        ref = "" if hidden else f" (the reference reaches {e_ref:.6g})"
+        ref = "" if hidden else say("hint_reference", e_ref=e_ref)
         tips = transformed_tips(skel.at(z), inputs["b"]).reshape(-1, 3)
         gaps = ", ".join(f"{d:.4g}" for d in np.linalg.norm(tips - inputs["xb0"].reshape(-1, 3), axis=1))
-        return (
-            f"did not get close enough to the goals: E(start) = {e0:.6g}, E(returned) = {e:.6g}{ref}; "
-            f"the end effectors stop {gaps} from their goals"
-        )
+        return say("wrong_not_close", e0=e0, e=e, reference=ref, gaps=gaps)
     return None

@@ -67,6 +67,73 @@ MESSAGES: dict[str, str] = {
     ),
     "stop_interrupted": "was stopped because the grading was interrupted",
     "stop_server_died": "was stopped because the sandbox's fork server died (did the code kill it?)",
+    # why a result is wrong: reasons listed under "Wrong result:", each completing that line
+    "label_result": "the result",
+    "label_probes": "{output}(a) at the probe poses",
+    "label_input_xzx": "the input skeleton's xzx after the call",
+    "label_returned_xzx": "the returned skeleton's xzx",
+    "wrong_nothing": "{label}: nothing came back",
+    "wrong_shape": "{label}: expected shape {want_shape}, returned shape {got_shape}{hint}",
+    "hint_reshape": " (the right number of entries: reshape it)",
+    "hint_transposed": " (transposed?)",
+    "wrong_bool": "{label}: returned booleans (dtype bool); expected numbers",
+    "wrong_nan": "{label}: returned NaN in {count} of {size} entries (first at index {first})",
+    "wrong_inf": "{label}: returned inf in {count} of {size} entries (first at index {first})",
+    "wrong_values": "{label}: {count} of {size} entries differ by more than atol={atol:g} + rtol={rtol:g}·|expected|",
+    "wrong_precision": "; returned {dtype}, compared at {dtype} precision",
+    "row_returned": "    {where}: returned {got_text}",
+    "row_expected": "    {where}: expected {want_text}, returned {got_text} (error {error_text})",
+    "row_more": "    ... and {more} more",
+    "row_hidden": "    (a hidden case: expected values are not shown)",
+    "wrong_same_object": "returned the input skeleton itself; expected a new copy (the input must not change)",
+    "row_input_changed": "    (the input skeleton must not be modified)",
+    "wrong_sigma_not_finite": "returned σ = {sigma}; expected a finite step length",
+    "wrong_sigma_zero": (
+        "returned σ = 0, but σ = max_step·2^-k lowers f for some k (σ = {want:g}: f goes {f0:.6g} -> {f1:.6g})"
+    ),
+    "wrong_sigma_not_halved": (
+        "returned σ = {sigma:g}; expected max_step·2^-k = {max_step:g}·2^-k for a whole k >= 0 (or 0)"
+    ),
+    "wrong_sigma_no_decrease": (
+        "returned σ = {sigma:g}, but it does not lower f: f(proj(z + σ·dz)) = {f1:.6g} >= f(z) = {f0:.6g}"
+    ),
+    "wrong_sigma_too_small": (
+        "returned σ = {sigma:g}, but the larger step 2σ = {twice:g} (tried first) already lowers f; "
+        "halve only until f decreases"
+    ),
+    "wrong_pose_shape": "the returned pose: expected shape {want_shape}, returned shape {got_shape}",
+    "wrong_pose_not_finite": "the returned pose has NaN or inf in {count} entries",
+    "wrong_pose_limits": "the returned pose breaks the joint limits: a[{j}] = {value:.6g} is outside [{lo:g}, {hi:g}]",
+    "wrong_energy_up": "the energy went up: E(start) = {e0:.6g}, E(returned) = {e:.6g}",
+    "wrong_not_close": (
+        "did not get close enough to the goals: E(start) = {e0:.6g}, E(returned) = {e:.6g}{reference}; "
+        "the end effectors stop {gaps} from their goals"
+    ),
+    "hint_reference": " (the reference reaches {e_ref:.6g})",
+    # what the case called the function with
+    "called": "Called {function}({args}) with",
+    "called_nothing": "Called {function}()",
+    "arg_skeleton": "    skeleton = {rig} rig with {n} bones{posed}",
+    "arg_posed": " (posed)",
+    "arg_keys": "    keyframes = {n} keys",
+    "arg_keyframes": "    keyframes = [{keys}]",
+    "arg_reference": "    {arg} = the reference {arg} for bones {bones}",
+    "arg_shape": "    {arg} = array of shape {shape}",
+    "arg_number": "    {arg} = a number",
+    "arg_values": "    {arg} = {values}",
+    # what the student process says of a call
+    "forbidden_call": (
+        "{function} called {callee}, kinlab's own implementation; the course's rules forbid "
+        "calling kinlab's versions of the graded functions, so it gets 0 points"
+    ),
+    "statement_failed": "{where} failed: {reason}",
+    "returned_not_number": "{what} returned {value}; expected a number",
+    "returned_not_single_number": "{what} returned {value}; expected a single real number",
+    "returned_not_array": "{what} returned {value}; expected a numpy array of real numbers",
+    "returned_not_skeleton": "{what} returned {value}; expected a kinlab.Skeleton",
+    "returned_not_objective": "{what} returned {value}; expected a tuple (f, grad_f, proj_z) of functions",
+    "value_array": "a numpy array of shape {shape} and dtype {dtype}",
+    "value_other": "a {type} ({text})",
     # the score lines
     "visible_total": "Visible cases: {got:g} / {most:g} points (hidden cases, {hidden:g} more points, are {when})",
     "total": "Score: {got:g} / {most:g}",

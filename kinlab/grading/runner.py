@@ -97,10 +97,7 @@ def _guard(label: str, fn: Callable) -> Callable:
     @functools.wraps(fn)
     def guard(*args, **kwargs):
         if _State.active is not None and _State.trusted == 0:
-            _State.tripped = (
-                f"{_State.active} called {label}, kinlab's own implementation; the course's rules forbid "
-                "calling kinlab's versions of the graded functions, so it gets 0 points"
-            )
+            _State.tripped = say("forbidden_call", function=_State.active, callee=label)
             raise ForbiddenCall(_State.tripped)
         return fn(*args, **kwargs)
 
@@ -166,10 +163,12 @@ def load_submission(
                 code = compile(chunk["source"], chunk["filename"], "exec")
                 exec(code, module.__dict__)
             except _TimeUp:
-                errors.append(f"{chunk['label']} failed: {say('top_level_timeout', limit=seconds)}")
+                errors.append(
+                    say("statement_failed", where=chunk["label"], reason=say("top_level_timeout", limit=seconds))
+                )
                 return module, errors, stopped
             except BaseException as exc:  # student code may raise anything, SystemExit included
-                errors.append(f"{chunk['label']} failed: {_student_traceback(exc)}")
+                errors.append(say("statement_failed", where=chunk["label"], reason=_student_traceback(exc)))
                 if isinstance(exc, ModuleNotFoundError) and exc.name:
                     _note_missing(chunk["source"], exc.name.partition(".")[0])
     finally:
@@ -249,19 +248,19 @@ def _student_traceback(exc: BaseException, limit: int = 12) -> str:
 
 def _describe(value: Any) -> str:
     if isinstance(value, np.ndarray):
-        return f"a numpy array of shape {value.shape} and dtype {value.dtype}"
+        return say("value_array", shape=value.shape, dtype=value.dtype)
     text = repr(value)
     text = text if len(text) <= 80 else text[:77] + "..."
-    return f"a {type(value).__name__} ({text})"
+    return say("value_other", type=type(value).__name__, text=text)
 
 
 def _as_number(value: Any, what: str) -> np.ndarray:
     """A single real number as a 0-d array, in the number type it came in (float32 is judged as float32)."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.ndarray, np.generic)):
-        raise TypeError(f"{what} returned {_describe(value)}; expected a number")
+        raise TypeError(say("returned_not_number", what=what, value=_describe(value)))
     arr = np.asarray(value)
     if arr.shape != () or not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
-        raise TypeError(f"{what} returned {_describe(value)}; expected a single real number")
+        raise TypeError(say("returned_not_single_number", what=what, value=_describe(value)))
     return arr
 
 
@@ -276,7 +275,7 @@ def _as_array(value: Any, what: str) -> np.ndarray:
     except Exception:  # ragged lists and other things numpy refuses
         arr = None
     if arr is None or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool) or np.iscomplexobj(arr):
-        raise TypeError(f"{what} returned {_describe(value)}; expected a numpy array of real numbers")
+        raise TypeError(say("returned_not_array", what=what, value=_describe(value)))
     return np.array(arr)
 
 
@@ -327,15 +326,13 @@ def call_case(fn: Callable, job: Job, inputs: dict[str, np.ndarray], reference: 
             from ..skeleton import Skeleton
 
             if not isinstance(result, Skeleton):
-                raise TypeError(f"{name} returned {_describe(result)}; expected a kinlab.Skeleton")
+                raise TypeError(say("returned_not_skeleton", what=name, value=_describe(result)))
             outputs["xzx"] = np.array(result.xzx)
             outputs["input_xzx"] = np.array(args[job.args.index("skeleton")].xzx)
             outputs["same_object"] = np.array(result is args[job.args.index("skeleton")])
         elif returns == "objective":
             if not (isinstance(result, (tuple, list)) and len(result) == 3 and all(map(callable, result))):
-                raise TypeError(
-                    f"{name} returned {_describe(result)}; expected a tuple (f, grad_f, proj_z) of functions"
-                )
+                raise TypeError(say("returned_not_objective", what=name, value=_describe(result)))
             f, grad_f, proj_z = result
             probes = inputs["probes"]
             outputs["f"] = np.array([_as_number(f(z.copy()), "f") for z in probes])
