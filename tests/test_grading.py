@@ -912,8 +912,10 @@ def test_ctrl_c_stops_a_batch_at_once_and_writes_the_gradebook_of_what_is_done(t
     assert "1 of 4 submissions have results" in err and "Run the same command again" in err
     rows = {r["submission"]: r["status"] for r in csv.DictReader(open(tmp_path / "out" / "gradebook.csv"))}
     assert rows == {"a_quick": "graded", "b_slow": "missing", "c_slow": "missing", "d_slow": "missing"}
-    time.sleep(0.2)
-    assert not [p for p in sandbox_processes() if p not in BEFORE_BATCH], "a student process outlived Ctrl-C"
+    deadline = time.monotonic() + 2.0  # a killed process takes a moment to end on a loaded machine
+    while (left := [p for p in sandbox_processes() if p not in BEFORE_BATCH]) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not left, "a student process outlived Ctrl-C by 2 s"
 
 
 BEFORE_BATCH = set(sandbox_processes()) if IS_ROOT else set()

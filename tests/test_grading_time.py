@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -64,3 +66,41 @@ def test_top_level_code_that_never_ends_costs_only_what_it_leaves_undefined(assi
     assert res["score"] == res["max_score"] == 30, res["output"]
     assert "In [9], line 1 failed: this statement was stopped: your file's top-level code took longer than 2 s " \
            "(import_time_limit)" in res["output"], res["output"]  # fmt: skip
+
+
+@pytest.fixture
+def tally():
+    """A file that the sandbox user may append to: each run of a submission's top-level code adds a line."""
+    folder = Path(tempfile.mkdtemp(dir="/tmp"))
+    folder.chmod(0o777)
+    yield folder / "runs.txt"
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _counting(source: str, tally: Path) -> str:
+    return f"with open({str(tally)!r}, 'a') as _f:\n    _f.write('ran\\n')\n\n" + source
+
+
+def test_top_level_code_runs_once_per_submission_not_once_per_function(assignment, tmp_path, tally):
+    (tmp_path / "kinematics.py").write_text(_counting(SOLUTION.read_text(), tally))
+    res = grade_submission(tmp_path / "kinematics.py", assignment)
+    assert res["score"] == res["max_score"], res["output"]
+    assert tally.read_text() == "ran\n"  # ten functions, one run of the file
+
+
+def test_a_function_that_kills_its_process_costs_only_its_own_cases(assignment, tmp_path, tally):
+    """The process dies in catmull_rom_interpolation (graded fourth; no other function calls it): its
+    cases fail with the reason, the functions after it are graded in a fresh process (which runs the
+    top-level code again), and every other case passes."""
+    name = "catmull_rom_interpolation"
+    source = re.sub(rf"(def {name}\(.*\):\n)", r"\1    import os\n    os._exit(3)\n", SOLUTION.read_text(), count=1)
+    assert "os._exit(3)" in source
+    (tmp_path / "kinematics.py").write_text(_counting(source, tally))
+    res = grade_submission(tmp_path / "kinematics.py", assignment)
+    assert list(assignment.functions).index(name) not in (0, len(assignment.functions) - 1)
+    dead = cases_of(res, name)
+    assert dead and all(t["status"] == "failed" for t in dead)
+    assert "exit status 3" in dead[0]["output"], dead[0]["output"]
+    lost = [t["name"] for t in res["tests"] if t["status"] != "passed" and t not in dead]
+    assert not lost, lost
+    assert tally.read_text() == "ran\nran\n"

@@ -192,6 +192,8 @@ def _grade_one(student: str, path: Path, target: Path, assignment: Assignment, p
             break
         except Exception as exc:  # one broken submission (or grader bug) never stops the batch
             results = grader_failure(exc, assignment.max_score)
+            if stop.is_set():  # it failed because the batch is being stopped: no second try
+                return
             if attempt == 1:
                 progress.say(f"{student}: the grader failed ({type(exc).__name__}: {exc}); trying once more")
     if stop.is_set():

@@ -164,8 +164,9 @@ SETUP_SECONDS = 60  # the grader's own start: Python, numpy, kinlab, the fork se
 
 def autograder_timeout(assignment: Assignment) -> int:
     """Seconds to set as Gradescope's autograder timeout: the most one grading can take under the
-    assignment's own limits (each function's process may spend the import limit and its own time
-    limit), plus the grader's start-up, rounded up to whole minutes."""
+    assignment's own limits (the top-level code runs again after a function whose process died, so
+    each function may cost the import limit and its own time limit), plus the grader's start-up,
+    rounded up to whole minutes."""
     worst = SETUP_SECONDS + sum(assignment.import_time_limit + f.time_limit for f in assignment.functions.values())
     return int(-(-worst // 60) * 60)
 

@@ -201,13 +201,16 @@ def _limits(spec: FunctionSpec, assignment: Assignment) -> Limits:
 
 
 def _grade_functions(submission, assignment, functions, graded, inputs, expected, log) -> tuple[dict, list, list]:
-    """Run each function's cases in the sandbox: (outcomes by function, top-level errors, instructor notes).
+    """Run the functions' cases in the sandbox: (outcomes by function, top-level errors, instructor notes).
 
-    A top-level statement stopped at its limit is not run again for the next functions (only what
-    came before it), and a top-level failure that leaves nothing to grade is not repeated either.
+    One student process runs the top-level code once, then every function.  Where it dies in one
+    function (a crash, a kill), that function's unfinished cases fail with the reason, and the
+    functions after it run in a fresh process; a top-level statement stopped at its limit is then
+    not run again (only what came before it).
     """
     outcomes: dict[str, list[dict]] = {}
     notes: list[str] = []  # for the instructor (console, batch log, extra_data), never in students' output
+    import_errors: list[str] = []
     with Sandbox() as sandbox:
         note, problems = sandbox.protection_report(assignment.protected_paths)
         if problems:
@@ -215,26 +218,23 @@ def _grade_functions(submission, assignment, functions, graded, inputs, expected
             where = ", ".join(map(str, assignment.protected_paths))
             note += f" (made {len(changed)} files and folders under {where} root-only first)"
         notes.append(note)
-        import_failure: ChildResult | None = None
-        chunks = submission.chunks
-        import_errors: list[str] = []
-        for spec in functions:
-            cases = graded[spec.name]
-            child = import_failure
-            if child is None:
-                if log:
-                    log(f"  {spec.name} ...")
-                job = sandbox_job(spec, assignment, cases)
-                child = sandbox.run(job, {c.key: inputs[c.key] for c in cases}, chunks, _limits(spec, assignment))
-                stopped_at = child.files.get(IMPORTED, {}).get("stopped_at")
-                if stopped_at is not None:  # the next functions run only what came before it: no second wait
-                    chunks = chunks[:stopped_at]
-                if child.phase == "import":
-                    import_failure = child
-                elif not import_errors and IMPORTED in child.files:
-                    import_errors = list(child.files[IMPORTED].get("errors", []))[:5]
-            outcomes[spec.name] = _outcomes(spec, cases, child, inputs, expected, assignment, import_errors)
-            audit.add_likely_causes(assignment, spec, cases, child, outcomes[spec.name])
+        chunks, pending = submission.chunks, list(functions)
+        while pending:
+            if log:
+                log(f"  {', '.join(spec.name for spec in pending)} ...")
+            jobs = [sandbox_job(spec, assignment, graded[spec.name]) for spec in pending]
+            cases = {c.key: inputs[c.key] for spec in pending for c in graded[spec.name]}
+            children = sandbox.run_many(jobs, cases, chunks, [_limits(spec, assignment) for spec in pending])
+            stopped_at = children[0].files.get(IMPORTED, {}).get("stopped_at")
+            if stopped_at is not None:  # a fresh process runs only what came before it: no second wait
+                chunks = chunks[:stopped_at]
+            if not import_errors and children[0].phase != "import" and IMPORTED in children[0].files:
+                import_errors = list(children[0].files[IMPORTED].get("errors", []))[:5]
+            for spec, child in zip(pending, children, strict=False):
+                cases_of = graded[spec.name]
+                outcomes[spec.name] = _outcomes(spec, cases_of, child, inputs, expected, assignment, import_errors)
+                audit.add_likely_causes(assignment, spec, cases_of, child, outcomes[spec.name])
+            pending = pending[len(children) :]
         import_note = sandbox.import_note()  # after the first run: it knows the submission's imports
         if import_note:
             notes.append(import_note)

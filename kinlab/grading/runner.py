@@ -1,4 +1,4 @@
-"""What runs inside the student process: load the submission, call one graded function per case.
+"""What runs inside the student process: load the submission once, call each graded function per case.
 
 This module is imported by the sandboxed child (see :mod:`kinlab.grading.sandbox`, which starts
 it) and by ``kinlab assignment build`` (which calls kinlab's reference functions through the same
@@ -31,11 +31,11 @@ import numpy as np
 
 from .cases import decode_keyframes, decode_skeleton
 from .messages import say
-from .protocol import IMPORTED, MISSING, CaseOutcome, Job, case_file
+from .protocol import DONE, IMPORTED, MISSING, CaseOutcome, Job, case_file, job_folder
 from .spec import argument_kind
 from .submission import source_lines
 
-__all__ = ["ForbiddenCall", "call_case", "load_submission", "resolve", "run_job"]
+__all__ = ["ForbiddenCall", "call_case", "load_submission", "resolve", "run_jobs"]
 
 SUBMISSION = "submission"
 
@@ -49,6 +49,7 @@ class _State:
     trusted = 0  # > 0 while a grader-provided reference function runs
     tripped: str | None = None
     called: ClassVar[set[str]] = set()  # the graded callees the function called in this case
+    guarded: ClassVar[set[str]] = set()  # the dotted names the function graded now must not call
 
 
 def _recorded(name: str, fn: Callable) -> Callable:
@@ -96,7 +97,7 @@ def _trusted(fn: Callable) -> Callable:
 def _guard(label: str, fn: Callable) -> Callable:
     @functools.wraps(fn)
     def guard(*args, **kwargs):
-        if _State.active is not None and _State.trusted == 0:
+        if _State.active is not None and _State.trusted == 0 and label in _State.guarded:
             _State.tripped = say("forbidden_call", function=_State.active, callee=label)
             raise ForbiddenCall(_State.tripped)
         return fn(*args, **kwargs)
@@ -363,22 +364,38 @@ def call_case(fn: Callable, job: Job, inputs: dict[str, np.ndarray], reference: 
             "timeout": timeout}  # fmt: skip
 
 
-def run_job(job: Job, cases: dict[str, dict[str, np.ndarray]], chunks: list[dict], out: Path) -> None:
-    """The child's work: guards, the submission, each case isolated then cascaded; files into ``out``."""
+def run_jobs(
+    jobs: list[Job], cases: dict[str, dict[str, np.ndarray]], chunks: list[dict], out: Path,
+    start_job: Callable[[Path], None],
+) -> None:  # fmt: skip
+    """The child's work: guards, the submission's top-level code once, then each job's cases.
 
-    def reference(fname: str) -> Callable:
-        return _trusted(references[fname])
-
+    Job ``k`` writes its files into ``out / job_folder(k)``, and :data:`DONE` there when it is
+    complete, so the grader knows how far a process that died got.  ``start_job(folder)`` is
+    called before each job (the sandbox points the output at that job's own file).
+    """
     # Captured before the guards go in and before student code runs (which could patch kinlab).
-    dotted = dict(job.references, end_effectors_objective_and_gradient="kinlab.end_effectors_objective_and_gradient")
+    dotted = {g: d for job in jobs for g, d in job.references.items()}
+    dotted["end_effectors_objective_and_gradient"] = "kinlab.end_effectors_objective_and_gradient"
     references = {g: resolve(d)[2] for g, d in dotted.items()}
-    install_guards([f"kinlab.{g}" for g in job.graded] + job.forbidden, job.allowed)
+    names = {f"kinlab.{g}" for job in jobs for g in job.graded} | {f for job in jobs for f in job.forbidden}
+    install_guards(sorted(names), jobs[0].allowed)
     t0 = time.perf_counter()
-    module, errors, stopped = load_submission(chunks, job.import_wall)
+    module, errors, stopped = load_submission(chunks, jobs[0].import_wall)
     _write_json(out / IMPORTED, {"errors": errors, "seconds": time.perf_counter() - t0, "missing": _UNBOUND,
-                                        "stopped_at": stopped})  # fmt: skip
-    name = job.function
-    fn = module.__dict__.get(name)
+                                 "stopped_at": stopped})  # fmt: skip
+    for k, job in enumerate(jobs):
+        folder = out / job_folder(k)
+        folder.mkdir()
+        start_job(folder)
+        _State.guarded = {f"kinlab.{g}" for g in job.graded} | set(job.forbidden)
+        _run_job(job, module, cases, folder, lambda fname: _trusted(references[fname]))
+        _write_json(folder / DONE, {})
+
+
+def _run_job(job: Job, module: types.ModuleType, cases, out: Path, reference: Callable[[str], Callable]) -> None:
+    """One graded function on its cases, isolated (kinlab's callees) then cascaded (the student's own)."""
+    fn = module.__dict__.get(job.function)
     if not callable(fn):
         defined = sorted(k for k in vars(module) if not k.startswith("_") and k not in ("display", "get_ipython"))
         _write_json(out / MISSING, {"defined": defined})  # (less the two names the grader put there)
@@ -387,17 +404,25 @@ def run_job(job: Job, cases: dict[str, dict[str, np.ndarray]], chunks: list[dict
     modes = [(False, {c: _recorded(c, reference(c)) for c in job.calls})]
     if job.calls and job.cascade:
         modes.append((True, own))
-    for cascade, callees in modes:
-        for c, f in callees.items():  # a callee the student never wrote stays undefined when cascading
-            module.__dict__.pop(c, None) if f is None else module.__dict__.__setitem__(c, f)
-        for i, key in enumerate(job.cases):
-            t0 = time.perf_counter()
-            _State.called = set()
-            res = call_case(fn, job, cases[key], reference)
-            np.savez(out / case_file(i, "npz", cascade), **res["outputs"])
-            outcome = CaseOutcome(res["error"], res["forbidden"], time.perf_counter() - t0, sorted(_State.called),
-                                  res["timeout"])  # fmt: skip
-            _write_json(out / case_file(i, "json", cascade), outcome.to_json())
+    try:
+        for cascade, callees in modes:
+            _set_callees(module, callees)
+            for i, key in enumerate(job.cases):
+                t0 = time.perf_counter()
+                _State.called = set()
+                res = call_case(fn, job, cases[key], reference)
+                np.savez(out / case_file(i, "npz", cascade), **res["outputs"])
+                outcome = CaseOutcome(res["error"], res["forbidden"], time.perf_counter() - t0,
+                                      sorted(_State.called), res["timeout"])  # fmt: skip
+                _write_json(out / case_file(i, "json", cascade), outcome.to_json())
+    finally:
+        _set_callees(module, own)  # the next function sees the student's own again
+
+
+def _set_callees(module: types.ModuleType, callees: dict[str, Callable | None]) -> None:
+    """Bind each callee in the submission (None: one the student never wrote stays undefined)."""
+    for c, f in callees.items():
+        module.__dict__.pop(c, None) if f is None else module.__dict__.__setitem__(c, f)
 
 
 def _write_json(path: Path, data: dict) -> None:

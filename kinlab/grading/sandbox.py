@@ -2,7 +2,9 @@
 
 Everything about running untrusted code lives in this module:
 
-* one child process per graded function, in its own session.  Children are forked by a small
+* one child process per submission, in its own session: it runs the top-level code once and then
+  every graded function (a fresh one takes over the functions after one whose process died).
+  Children are forked by a small
   trusted *fork server* (started once per grading with ``python -B -E -s`` and a clean
   environment) that has imported numpy and kinlab but never runs student code, so a child starts
   in milliseconds and still begins from a state no submission has touched;
@@ -19,7 +21,7 @@ Everything about running untrusted code lives in this module:
   uid of this grading only (``nobody``'s group, no others) before it runs the submission, so it
   cannot read the hidden cases, the reference outputs or the solution (root-only) and cannot
   write the results file; the grader checks those permissions before grading;
-* the child gets only the inputs of the cases of its own function, and hands back plain data
+* the child gets only the inputs of the cases it grades, and hands back plain data
   (JSON and ``.npz`` read with ``allow_pickle=False``, opened without following links, only
   regular files owned by the sandbox user, size capped packed and unpacked), which the grader
   compares in its own process: nothing the child does to numpy, to kinlab or to its own
@@ -66,7 +68,7 @@ import kinlab
 
 from ..errors import KinlabError
 from .messages import say
-from .protocol import IMPORTED, READY, Job
+from .protocol import DONE, IMPORTED, JOBS, OUTPUT, READY, Job, job_folder
 from .spec import default
 
 __all__ = ["ChildResult", "Limits", "Sandbox", "SandboxError"]
@@ -114,11 +116,16 @@ class Limits:
 
 @dataclass(frozen=True)
 class _Totals:
-    """The limits of one child process as a whole, from the per-case :class:`Limits`."""
+    """The limits of one job as a whole, from its per-case :class:`Limits`."""
 
-    import_wall: float
     wall: float
     cpu: float
+
+
+def _job_totals(job: Job, limits: Limits) -> _Totals:
+    """Each case stops itself at its own limits; the job's are the sum, past which it is killed."""
+    runs = max(len(job.cases) * (2 if job.calls and job.cascade else 1), 1)
+    return _Totals(limits.wall * runs + _GRACE, limits.cpu * runs)
 
 
 _GRACE = 5.0  # seconds past the child's own alarms before it is killed from outside
@@ -261,32 +268,46 @@ class Sandbox:
 
     # ------------------------------------------------------------------ running one job
     def run(
+        self, job: Job, cases: dict[str, dict[str, np.ndarray]], chunks: list[dict[str, Any]], limits: Limits
+    ) -> ChildResult:
+        """Run one ``job`` on ``cases`` in a fresh child: :meth:`run_many` of one job."""
+        return self.run_many([job], cases, chunks, [limits])[0]
+
+    def run_many(
         self,
-        job: Job,
+        jobs: list[Job],
         cases: dict[str, dict[str, np.ndarray]],
         chunks: list[dict[str, Any]],
-        limits: Limits,
-    ) -> ChildResult:
-        """Run ``job`` (see :func:`kinlab.grading.runner.run_job`) on ``cases`` in a fresh child."""
+        limits: list[Limits],
+    ) -> list[ChildResult]:
+        """Run ``jobs`` (see :func:`kinlab.grading.runner.run_jobs`) in one fresh child, the
+        submission's top-level code once, each job with its ``limits``.
+
+        returns  a result per job that the child reached, in order: when it stopped in job ``k``
+                 (a crash, a kill), the list ends with ``k``'s result (the jobs after it can be run
+                 again in a fresh child); when the top-level code stopped it, every job gets that
+        """
         if self.stopped:
             raise SandboxError("the grading was stopped")
         work = Path(tempfile.mkdtemp(dir=self.base))
         os.chmod(work, 0o711)
         out = work / "out"
         out.mkdir(mode=0o700)
-        runs = max(len(job.cases) * (2 if job.calls and job.cascade else 1), 1)
+        totals = [_job_totals(job, lim) for job, lim in zip(jobs, limits, strict=True)]
+        import_wall = limits[0].import_wall
         # Each case stops itself at its own limits (runner.call_case); the process's limits are only
         # the sum of all of them, against code that never returns to Python (a long C call).
-        cpu = limits.cpu * runs + limits.import_wall
-        total = _Totals(limits.import_wall + _GRACE, limits.wall * runs + _GRACE, cpu)
-        job = dataclasses.replace(job, allowed=ALLOWED, memory_mb=limits.memory_mb, cpu=total.cpu,
-                                  output_kb=limits.output_kb, case_cpu=limits.cpu, case_wall=limits.wall,
-                                  import_wall=limits.import_wall)  # fmt: skip
-        job.user = None if self.uid is None else [self.uid, self.gid]
-        (work / "job.json").write_text(json.dumps(job.to_json()))
+        cpu = sum(t.cpu for t in totals) + import_wall
+        jobs = [
+            dataclasses.replace(job, allowed=ALLOWED, memory_mb=lim.memory_mb, cpu=cpu, output_kb=lim.output_kb,
+                                case_cpu=lim.cpu, case_wall=lim.wall, import_wall=import_wall,
+                                user=None if self.uid is None else [self.uid, self.gid])
+            for job, lim in zip(jobs, limits, strict=True)
+        ]  # fmt: skip
+        (work / JOBS).write_text(json.dumps([job.to_json() for job in jobs]))
         (work / "chunks.json").write_text(json.dumps(chunks))
         np.savez(work / "inputs.npz", **{f"{k}::{n}": a for k, arrays in cases.items() for n, a in arrays.items()})
-        for p in ("job.json", "chunks.json", "inputs.npz"):
+        for p in (JOBS, "chunks.json", "inputs.npz"):
             os.chmod(work / p, 0o600)  # read by the child before it drops to the sandbox user
         if self.uid is not None:
             os.chown(out, self.uid, self.gid)
@@ -310,20 +331,26 @@ class Sandbox:
             raise SandboxError("the grading was stopped")
         if pid is None:
             raise SandboxError(f"the sandbox's fork server did not start a child:\n{_server_log(self.base)}")
-        stopped, phase = self._wait(pid, out, total, limits.memory_mb, t0)
+        stopped, phase, reached = self._wait(pid, out, import_wall, totals, limits[0].memory_mb, t0)
         _kill_all(self._token, keep=server.pid)
         if self.uid is not None:  # what shed the token (setsid, an empty environment) still has the uid
             _kill_uid(self.uid)
-        output = _truncate(_read_capped(work / "log", None, limits.output_kb * 1024 + 4096), limits.output_kb * 1024)
-        cut = output.endswith(_CUT_NOTE)
+        kb = limits[0].output_kb
+        top = _truncate(_read_capped(work / "log", None, kb * 1024 + 4096), kb * 1024)
         seconds = time.monotonic() - t0
-        files = self._collect(out)
+        common = self._collect(out)
+        results = []
+        for k in range(len(jobs) if phase == "import" else min(reached + 1, len(jobs))):
+            folder = out / job_folder(k)
+            files = {**common, **self._collect(folder)}
+            done = DONE in files or (stopped is None and phase == "run")
+            printed = _truncate(_read_capped(folder / OUTPUT, self.uid, kb * 1024 + 4096), kb * 1024)
+            cut = top.endswith(_CUT_NOTE) or printed.endswith(_CUT_NOTE)
+            results.append(ChildResult(None if done else stopped, phase, files, top + printed, seconds, cut))
         shutil.rmtree(work, ignore_errors=True)
         if phase == "boot":
-            raise SandboxError(
-                f"the student process could not start (before any student code ran): {stopped}\n{output}"
-            )
-        return ChildResult(stopped, phase, files, output, seconds, cut)
+            raise SandboxError(f"the student process could not start (before any student code ran): {stopped}\n{top}")
+        return results
 
     def _read_message(self, until: float) -> dict[str, Any]:
         """One JSON line from the fork server, ``{}`` if none came by ``until``, ``{"eof": True}`` if it died."""
@@ -361,29 +388,37 @@ class Sandbox:
         self.import_failures = hello["failed"]
         return self._server
 
-    def _wait(self, pid: int, out: Path, limits: _Totals, memory_mb: int, t0: float) -> tuple[str | None, str]:
-        """Wait through the phases boot -> import -> run, each with its own deadline."""
-        phase, deadline = "boot", t0 + _BOOT_SECONDS
+    def _wait(
+        self, pid: int, out: Path, import_wall: float, totals: list[_Totals], memory_mb: int, t0: float
+    ) -> tuple[str | None, str, int]:
+        """Wait through the phases boot -> import -> run, and in the run through each job, each
+        with its own deadline; returns why it stopped (None: it finished), the phase and the job
+        it was in (``len(totals)`` when all were done)."""
+        phase, deadline, job = "boot", t0 + _BOOT_SECONDS, 0
         while True:
             msg = self._read_message(time.monotonic() + 0.01)
             rc = msg.get("rc")
             if phase == "boot" and (out / READY).exists():
-                phase, deadline = "import", time.monotonic() + limits.import_wall
+                phase, deadline = "import", time.monotonic() + import_wall + _GRACE  # past the child's own alarm
             if phase == "import" and (out / IMPORTED).exists():
-                phase, deadline = "run", time.monotonic() + limits.wall
+                phase, deadline = "run", time.monotonic() + totals[0].wall
+            while phase == "run" and job < len(totals) and (out / job_folder(job) / DONE).exists():
+                job += 1
+                deadline = time.monotonic() + (totals[job].wall if job < len(totals) else _GRACE)
             if self.stopped:
-                return say("stop_interrupted"), phase
+                return say("stop_interrupted"), phase, job
             if msg.get("eof"):
-                return say("stop_server_died"), phase
+                return say("stop_server_died"), phase, job
             if rc is not None:
                 if rc == 0 and phase == "run":
-                    return None, phase
-                return _exit_reason(rc, limits.cpu, memory_mb), phase
+                    return None, phase, job
+                return _exit_reason(rc, sum(t.cpu for t in totals) + import_wall, memory_mb), phase, job
             if time.monotonic() > deadline:
                 _kill_group(pid)
                 self._read_message(time.monotonic() + 10)  # the server's note of the exit status
-                limit = {"boot": _BOOT_SECONDS, "import": limits.import_wall, "run": limits.wall}[phase]
-                return say("stop_wall", limit=limit), phase
+                limit = {"boot": _BOOT_SECONDS, "import": import_wall}.get(phase)
+                limit = limit if limit is not None else totals[min(job, len(totals) - 1)].wall - _GRACE
+                return say("stop_wall", limit=limit), phase, job
 
     def _collect(self, out: Path) -> dict[str, Any]:
         """The child's result files, as plain data; anything odd (links, huge, not ours) is ignored."""
@@ -493,7 +528,7 @@ def _read_capped(path: Path, uid: int | None, limit: int) -> bytes | None:
         if not stat.S_ISREG(st.st_mode) or st.st_nlink != 1 or (uid is not None and st.st_uid != uid):
             return None
         if st.st_size > limit:
-            return fh.read(limit) if uid is None and path.name == "log" else None
+            return fh.read(limit) if path.name in ("log", OUTPUT) else None  # output: what fits is kept
         return fh.read(limit)
 
 
@@ -839,18 +874,19 @@ def _cut_network() -> None:
 
 
 def _child_main(work: str) -> None:
-    """The student process, forked by the fork server (trusted until it calls :func:`run_job`)."""
+    """The student process, forked by the fork server (trusted until it calls :func:`run_jobs`)."""
     work_dir = Path(work)
-    job = Job.from_json(json.loads((work_dir / "job.json").read_text()))
+    jobs = [Job.from_json(j) for j in json.loads((work_dir / JOBS).read_text())]
     chunks = json.loads((work_dir / "chunks.json").read_text())
     cases: dict[str, dict[str, np.ndarray]] = {}
     with np.load(work_dir / "inputs.npz", allow_pickle=False) as npz:
         for k in npz.files:
             key, name = k.split("::", 1)
             cases.setdefault(key, {})[name] = npz[k]
+    first = jobs[0]  # the process's own limits are the same in every job
     used = sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
-    cpu = int(used + job.cpu) + 1
-    memory = job.memory_mb << 20
+    cpu = int(used + first.cpu) + 1
+    memory = first.memory_mb << 20
     limits = [
         (resource.RLIMIT_AS, memory, memory),
         (resource.RLIMIT_CPU, cpu, cpu + 1),
@@ -858,16 +894,16 @@ def _child_main(work: str) -> None:
         (resource.RLIMIT_FSIZE, _FILE_LIMIT, _FILE_LIMIT),
         (resource.RLIMIT_NOFILE, 256, 256),
     ]
-    if job.user is not None:
+    if first.user is not None:
         limits.append((resource.RLIMIT_NPROC, 64, 64))
     for which, soft, hard in limits:
         resource.setrlimit(which, (soft, hard))
     # Everything this process imports from here on is imported before the drop: the sandbox user
     # may not be able to read the interpreter's own library (a Python in root's home folder).
-    from .runner import run_job
+    from .runner import run_jobs
 
-    if job.user is not None:
-        uid, gid = job.user
+    if first.user is not None:
+        uid, gid = first.user
         os.setgroups([])
         os.setgid(gid)
         os.setuid(uid)
@@ -875,7 +911,20 @@ def _child_main(work: str) -> None:
             raise SystemExit("could not drop to the sandbox user")
     _cut_network()
     Path(READY).write_text("1")
-    sys.stdout = sys.stderr = stream = _CappedStream(1, job.output_kb << 10)
-    run_job(job, cases, chunks, Path.cwd())
-    stream.close_note()
+    streams = [_CappedStream(1, first.output_kb << 10)]  # the top-level code's output: the log
+    sys.stdout = sys.stderr = streams[0]
+
+    def start_job(folder: Path) -> None:
+        """Point stdout and stderr (Python's and the descriptors) at the job's own output file."""
+        sys.stdout.flush()
+        streams[-1].close_note()
+        fd = os.open(folder / OUTPUT, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.close(fd)
+        streams.append(_CappedStream(1, first.output_kb << 10))
+        sys.stdout = sys.stderr = streams[-1]
+
+    run_jobs(jobs, cases, chunks, Path.cwd(), start_job)
+    streams[-1].close_note()
     os._exit(0)  # no atexit hooks, no finalizers: nothing student code registered runs after this
