@@ -234,10 +234,10 @@ class Sandbox:
                     problems.append(f"{path} (mode {stat.filemode(mode)})")
         return (
             "Sandbox: running as root; student code runs as a uid of each grading's own (one of "
-            f"{_UIDS.start}-{_UIDS.stop - 1}, {SANDBOX_USER}'s group, no others), in its own process per function, "
-            "with time, memory, process "
-            "and output limits and no network; it cannot read the hidden cases, reference outputs or solution "
-            "(root-only), nor write the results, and nothing it starts outlives its function.",
+            f"{_UIDS.start}-{_UIDS.stop - 1}, {SANDBOX_USER}'s group, no others), in a process of its own "
+            "(one per submission, a fresh one after a crash), with time, memory, process and output limits and "
+            "no network; it cannot read the hidden cases, reference outputs or solution (root-only), nor write "
+            "the results, and nothing it starts outlives its grading.",
             problems,
         )
 
