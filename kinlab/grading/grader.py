@@ -25,7 +25,7 @@ import kinlab
 
 from .. import __version__
 from ..errors import KinlabError
-from . import audit
+from . import audit, pictures
 from .compare import describe_call, judge
 from .messages import say
 from .protocol import IMPORTED, MISSING, CaseOutcome, Job, case_file
@@ -258,6 +258,10 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
     for i, case in enumerate(cases):
         status = statuses[i]
         passed, verdict = _verdict(spec, case, i, child, inputs, expected, forbidden, assignment.memory_limit_mb)
+        scenes = None  # drawn later, under the submission's cap; a hidden case's picture would show its reference
+        if not passed and not forbidden and _visibility(assignment, case) == "visible" and pictures.available():
+            scenes = pictures.case_scenes(spec, inputs[case.key], child.files.get(case_file(i, "npz"), {}),
+                                          expected[case.key])  # fmt: skip
         lines = [describe_call(spec, case, inputs[case.key]), verdict]
         if status is not None and status.called and not forbidden:  # it really called kinlab's callees
             called = [c for c in spec.calls if c in status.called]
@@ -265,8 +269,13 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
         if i == 0 and child.output.strip():
             head = say("output_cut", function=spec.name, kb=assignment.output_limit_kb) if child.output_cut else None
             lines.append(f"{head or say('output', function=spec.name)}\n{_indent(child.output.rstrip())}")
-        results.append({"case": case, "passed": passed, "output": "\n".join(lines)})
+        results.append({"case": case, "passed": passed, "output": "\n".join(lines), "scenes": scenes})
     return results
+
+
+def _visibility(assignment: Assignment, case: Case) -> str:
+    """The Gradescope visibility of a case's test."""
+    return assignment.hidden_visibility if case.hidden else "visible"
 
 
 def _verdict(spec, case, i, child, inputs, expected, forbidden, memory_mb) -> tuple[bool, str]:
@@ -331,10 +340,13 @@ def _cascade_line(spec, case, i, child, inputs, expected, called) -> str:
 
 def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[str, Any]:
     """Gradescope's results dict.  ``output`` (which students see at once) counts only the cases
-    they can see now: while hidden cases are not visible, their results are left out of it."""
+    they can see now: while hidden cases are not visible, their results are left out of it.
+    A case with scenes (a failing visible case, see :mod:`.pictures`) gets its picture, up to
+    :data:`~.pictures.MAX_PICTURES` per submission: its test's ``output_format`` is "html"."""
     points = case_points(assignment)
     hide = assignment.hidden_visibility != "visible"
     tests, per_function, shown = [], {}, {}
+    drawn = 0
     for name, cases in graded.items():
         results = outcomes.get(name) or [{"case": c, "passed": False, "output": say("not_graded")} for c in cases]
         got = seen = seen_max = 0.0
@@ -345,14 +357,17 @@ def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[
             got += score
             if not (case.hidden and hide):
                 seen, seen_max = seen + score, seen_max + each
+            png = pictures.render(o["scenes"]) if o.get("scenes") and drawn < pictures.MAX_PICTURES else None
+            drawn += png is not None
             tests.append(
                 {
                     "name": f"{name}: {case.name}" + (" (hidden)" if case.hidden else ""),
                     "score": score,
                     "max_score": each,
                     "status": "passed" if o["passed"] else "failed",
-                    "output": o["output"],
-                    "visibility": assignment.hidden_visibility if case.hidden else "visible",
+                    "output": o["output"] if png is None else pictures.html_feedback(o["output"], png, name),
+                    "output_format": "text" if png is None else "html",
+                    "visibility": _visibility(assignment, case),
                     "extra_data": {"function": name, "case": case.key, "hidden": case.hidden},
                 }
             )

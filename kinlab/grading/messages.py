@@ -67,6 +67,12 @@ MESSAGES: dict[str, str] = {
     ),
     "stop_interrupted": "was stopped because the grading was interrupted",
     "stop_server_died": "was stopped because the sandbox's fork server died (did the code kill it?)",
+    # the picture of a failing visible case (kinlab/grading/pictures.py), and its page
+    "picture_caption": (
+        "Left: your result; right: the reference, both from the same fixed view "
+        "(bones in blue, points in orange, goals as red crosses)."
+    ),
+    "picture_alt": "Your result of {function} beside the reference.",
     # the score lines
     "visible_total": "Visible cases: {got:g} / {most:g} points (hidden cases, {hidden:g} more points, are {when})",
     "total": "Score: {got:g} / {most:g}",
