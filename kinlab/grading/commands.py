@@ -108,6 +108,7 @@ def _cmd_keys(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from . import pictures
     from .grader import grade_submission
     from .spec import SpecError
 
@@ -125,7 +126,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         mark = "ok  " if t["status"] == "passed" else "FAIL"
         print(f"{mark} {t['name']}  ({t['score']:g} / {t['max_score']:g})")
         if t["status"] != "passed" or args.verbose:
-            print("\n".join("       " + line for line in t["output"].splitlines()))
+            print("\n".join("       " + line for line in pictures.feedback_text(t).splitlines()))
         got = per.setdefault(t["extra_data"]["function"], [0.0, 0.0])
         got[0], got[1] = got[0] + t["score"], got[1] + t["max_score"]
     print("\nPublic cases, points per function (the autograder also runs hidden cases for the other points):")
@@ -133,6 +134,12 @@ def _cmd_check(args: argparse.Namespace) -> int:
         print(f"  {name:40s} {round(got, 2):g} / {round(most, 2):g} public  (of {a.functions[name].points:g})")
     total = sum(a.functions[n].points for n in per)
     print(f"public cases: {res['score']:g} / {res['max_score']:g} points (of {total:g} in all)")
+    if args.html:
+        page = Path(args.html)
+        page.write_text(pictures.report_page(res, f"kinlab check: {Path(args.submission).name}"), encoding="utf-8")
+        drawn = sum(t["output_format"] == "html" for t in res["tests"])
+        why = "" if pictures.available() else " (install matplotlib for pictures of failing cases)"
+        print(f"wrote {page.resolve()}: the feedback with {drawn or 'no'} picture{'s' * (drawn != 1)}{why}")
     return 0 if res["score"] == res["max_score"] else 1
 
 
@@ -266,6 +273,8 @@ def add_commands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--assignment", help="assignment folder (default: beside the file, or the current folder)")
     p.add_argument("--function", action="append", help="check only this function (repeatable)")
     p.add_argument("-v", "--verbose", action="store_true", help="show the feedback of passing cases too")
+    p.add_argument("--html", metavar="FILE", help="also write the feedback as a web page, with a picture of "
+                   "each failing FK, skinning and IK case beside the reference")  # fmt: skip
     p.set_defaults(func=_cmd_check)
 
     p = sub.add_parser(

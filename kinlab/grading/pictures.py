@@ -1,8 +1,8 @@
 """Pictures in the feedback: a failing visible FK, skinning or IK case drawn beside its reference.
 
 A picture is two square panels from one fixed view, the student's result on the left and the
-reference on the right, framed alike (on the reference, so a wild result runs off its panel
-rather than shrinking the reference to a dot).  What a panel shows depends on what the graded
+reference on the right, framed alike: on the reference and the student's result near it (a wild
+result runs off its panel rather than shrinking the reference to a dot).  What a panel shows depends on what the graded
 function returns (:func:`case_scenes` tells them apart by the shapes of the reference outputs):
 
 * ``bones``  (n, 4, 4) posed transforms of a skeleton (forward kinematics): each bone from its
@@ -45,9 +45,10 @@ __all__ = [
 PANEL_PX = 200  # each panel is PANEL_PX x PANEL_PX pixels; a picture is two of them side by side
 MAX_BYTES = 12_000  # a picture's PNG is at most this big (a larger one is left out, never cut)
 MAX_PICTURES = 10  # pictures per submission: the first failing visible cases, in the feedback's order
-_COLOURS = 12  # the PNG's palette: flat colours and their anti-aliased edges
+_SHADES = 4  # blends of each colour with the background in the PNG's palette (anti-aliased edges)
 _DPI = 100
-_MARGIN = 1.15  # the reference's extent times this fills a panel
+_MARGIN = 1.15  # the framed extent times this fills a panel
+_REACH = 1.0  # the frame takes in the student's result up to this many reference sizes beyond the reference
 _FAR = 1e3  # a student's coordinates are clipped to this many panel sizes (Agg with 1e300 is no picture)
 BONE = (0.20, 0.40, 0.80)
 CONTEXT = (0.78, 0.78, 0.80)  # the posed input skeleton behind points
@@ -151,13 +152,21 @@ def project(points: np.ndarray) -> np.ndarray:
     return points @ _view().T
 
 
-def _frame(scene: Scene) -> tuple[np.ndarray, float]:
-    """The centre (2,) and half-width of the square that frames ``scene``'s projection."""
+def _extent(scene: Scene) -> np.ndarray:
+    """(2, 2) the lowest and highest picture coordinates of ``scene``."""
     flat = project(np.concatenate([scene.bones.reshape(-1, 3), scene.points, scene.context.reshape(-1, 3),
                                    scene.goals]))  # fmt: skip
-    lo, hi = flat.min(axis=0), flat.max(axis=0)
-    half = 0.5 * _MARGIN * float(np.max(hi - lo))
-    return 0.5 * (lo + hi), half if half > 0 else 1.0
+    return np.stack([flat.min(axis=0), flat.max(axis=0)])
+
+
+def _frame(yours: Scene, reference: Scene) -> tuple[np.ndarray, float]:
+    """The centre (2,) and half-width of the square that frames both panels: the reference and as
+    much of the student's result as lies within :data:`_REACH` reference sizes of it."""
+    lo, hi = _extent(reference)
+    size = max(float(np.max(hi - lo)), 1e-9)
+    near = np.clip(_extent(yours), lo - _REACH * size, hi + _REACH * size)
+    lo, hi = np.minimum(lo, near[0]), np.maximum(hi, near[1])
+    return 0.5 * (lo + hi), 0.5 * _MARGIN * float(np.max(hi - lo))
 
 
 def _draw(ax: Any, scene: Scene, centre: np.ndarray, half: float) -> None:
@@ -179,10 +188,23 @@ def _draw(ax: Any, scene: Scene, centre: np.ndarray, half: float) -> None:
     ax.plot(goals[:, 0], goals[:, 1], "x", color=GOAL, markersize=7, markeredgewidth=2, linestyle="none")
 
 
+def _palette() -> Any:
+    """The PNG's palette: the background, each colour drawn, and their blends with the background
+    (the anti-aliased edges), so the picture keeps its exact colours in a few kB."""
+    from PIL import Image
+
+    inks = np.array([BONE, CONTEXT, POINT, GOAL, DIVIDER])
+    blend = np.linspace(0.0, 1.0, _SHADES + 1)[1:, None, None]
+    colours = np.concatenate([[BACKGROUND], (blend * inks + (1 - blend) * np.asarray(BACKGROUND)).reshape(-1, 3)])
+    palette = Image.new("P", (1, 1))
+    palette.putpalette(np.round(255 * colours).astype(np.uint8).ravel().tolist())
+    return palette
+
+
 def render(scenes: tuple[Scene, Scene]) -> bytes | None:
     """The PNG of (the student's, the reference's) panels side by side, or None above :data:`MAX_BYTES`.
 
-    Both panels are framed on the reference, so two equal scenes give two equal panels.
+    Both panels are framed alike, so two equal scenes give two equal panels.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -191,7 +213,7 @@ def render(scenes: tuple[Scene, Scene]) -> bytes | None:
 
     fig = Figure(figsize=(2 * PANEL_PX / _DPI, PANEL_PX / _DPI), dpi=_DPI, facecolor=BACKGROUND)
     FigureCanvasAgg(fig)
-    centre, half = _frame(scenes[1])
+    centre, half = _frame(*scenes)
     for k, scene in enumerate(scenes):
         _draw(fig.add_axes((k / 2, 0.0, 0.5, 1.0)), scene, centre, half)
     fig.add_artist(Line2D([0.5, 0.5], [0.0, 1.0], transform=fig.transFigure, color=DIVIDER, linewidth=1))
@@ -199,7 +221,7 @@ def render(scenes: tuple[Scene, Scene]) -> bytes | None:
     canvas.draw()
     rgb = Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
     buf = io.BytesIO()
-    rgb.quantize(colors=_COLOURS).save(buf, format="PNG", optimize=True)
+    rgb.quantize(palette=_palette(), dither=Image.Dither.NONE).save(buf, format="PNG", optimize=True)
     png = buf.getvalue()
     return png if len(png) <= MAX_BYTES else None
 
