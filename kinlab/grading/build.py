@@ -31,6 +31,7 @@ import numpy as np
 from .audit import diagnoses_files, run_audit
 from .cases import build_inputs
 from .grader import META, grade_submission, load_cases, reference, sandbox_job, stale_cases
+from .pictures import feedback_text
 from .runner import call_case, resolve
 from .spec import SOLUTION_REFERENCE, Assignment, FunctionSpec, SpecError
 from .template import make_notebook, make_template
@@ -153,7 +154,7 @@ def _staged(assignment: Assignment, files: dict[Path, bytes], folder: Path) -> A
 
 def _why(test: dict) -> str:
     """What a failed case's feedback says went wrong (without the description of the call)."""
-    lines = test["output"].splitlines()
+    lines = feedback_text(test).splitlines()
     if lines and lines[0].startswith("Called "):
         lines = lines[1:]
         while lines and lines[0].startswith("    "):  # the arguments of the call
