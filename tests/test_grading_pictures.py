@@ -228,7 +228,7 @@ def test_a_hidden_case_is_drawn_once_it_is_visible(assignment, submission):
 def test_a_correct_submission_draws_nothing_and_the_cap_holds(assignment, submission, monkeypatch):
     calls = []
     render = pictures.render
-    monkeypatch.setattr(pictures, "render", lambda scenes: calls.append(1) or render(scenes))
+    monkeypatch.setattr(pictures, "render", lambda panels: calls.append(1) or render(panels))
     res = grade_submission(SOLUTION, assignment, only=["forward_kinematics", "linear_blend_skinning"])
     assert res["score"] == res["max_score"] and not calls
     monkeypatch.setattr(pictures, "MAX_PICTURES", 2)
@@ -258,7 +258,7 @@ def _spec_and_case(assignment, inputs, function, index):
 def test_fk_pictures_draw_each_bone_from_tail_to_tip_with_the_returned_transforms(assignment, inputs, seed):
     spec, case_in, want = _spec_and_case(assignment, inputs, "forward_kinematics", 2)
     T = np.random.default_rng(seed).normal(size=want["value"].shape)  # any transforms, rigid or not
-    yours, reference = pictures.case_scenes(spec, case_in, {"value": T}, want)
+    yours, reference = pictures.case_panels(spec, case_in, {"value": T}, want)
     rest, length = case_in["skeleton.rest_T"], case_in["skeleton.length"]
     for i in range(len(length)):
         M = T[i] @ rest[i]
@@ -269,14 +269,14 @@ def test_fk_pictures_draw_each_bone_from_tail_to_tip_with_the_returned_transform
 
 def test_tips_skinning_and_ik_pictures_draw_the_returned_points_and_poses(assignment, inputs):
     spec, case_in, want = _spec_and_case(assignment, inputs, "transformed_tips", 1)
-    yours, _ = pictures.case_scenes(spec, case_in, {"value": want["value"] + 1.0}, want)
+    yours, _ = pictures.case_panels(spec, case_in, {"value": want["value"] + 1.0}, want)
     np.testing.assert_allclose(yours.points, want["value"].reshape(-1, 3) + 1.0)
     spec, case_in, want = _spec_and_case(assignment, inputs, "linear_blend_skinning", 0)
-    yours, _ = pictures.case_scenes(spec, case_in, {"value": case_in["V"]}, want)
+    yours, _ = pictures.case_panels(spec, case_in, {"value": case_in["V"]}, want)
     np.testing.assert_array_equal(yours.points, case_in["V"])
     spec, case_in, want = _spec_and_case(assignment, inputs, "projected_gradient_descent", 1)
     z = case_in["z"]
-    yours, reference = pictures.case_scenes(spec, case_in, {"value": z}, want)
+    yours, reference = pictures.case_panels(spec, case_in, {"value": z}, want)
     skel = decode_skeleton(case_in)
     np.testing.assert_allclose(yours.points.ravel(), kl.transformed_tips(skel.at(z), case_in["b"]), atol=1e-12)
     np.testing.assert_array_equal(reference.goals.ravel(), case_in["xb0"])
@@ -298,7 +298,7 @@ def test_results_that_cannot_be_drawn_get_no_picture(assignment, inputs, functio
     spec, case_in, want = _spec_and_case(assignment, inputs, function, -1)
     if function == "forward_kinematics":
         assert want["value"].shape == (15, 4, 4)
-    assert pictures.case_scenes(spec, case_in, got, want) is None
+    assert pictures.case_panels(spec, case_in, got, want) is None
 
 
 @given(st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=3))
@@ -315,7 +315,7 @@ def test_the_view_is_orthographic_along_the_notebooks_camera(p):
 def test_a_right_result_draws_two_equal_panels_and_a_wrong_one_does_not(assignment, inputs):
     spec, case_in, want = _spec_and_case(assignment, inputs, "forward_kinematics", 2)
     for got, equal in ((want, True), ({"value": want["value"] * 1.2}, False)):
-        png = pictures.render(pictures.case_scenes(spec, case_in, got, want))
+        png = pictures.render(pictures.case_panels(spec, case_in, got, want))
         with Image.open(io.BytesIO(png)) as im:
             rgb = np.asarray(im.convert("RGB"))
         n = pictures.PANEL_PX

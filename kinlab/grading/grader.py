@@ -279,9 +279,9 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
     for i, case in enumerate(cases):
         status = statuses[i]
         passed, verdict = _verdict(spec, case, i, child, inputs, expected, forbidden, assignment.memory_limit_mb)
-        scenes = None  # drawn later, under the submission's cap; a hidden case's picture would show its reference
+        panels = None  # drawn later, under the submission's cap; a hidden case's picture would show its reference
         if not passed and not forbidden and _visibility(assignment, case) == "visible" and pictures.available():
-            scenes = pictures.case_scenes(spec, inputs[case.key], child.files.get(case_file(i, "npz"), {}),
+            panels = pictures.case_panels(spec, inputs[case.key], child.files.get(case_file(i, "npz"), {}),
                                           expected[case.key])  # fmt: skip
         lines = [describe_call(spec, case, inputs[case.key]), verdict]
         if status is not None and status.called and not forbidden:  # it really called kinlab's callees
@@ -290,7 +290,7 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
         if i == 0 and child.output.strip():
             head = say("output_cut", function=spec.name, kb=assignment.output_limit_kb) if child.output_cut else None
             lines.append(f"{head or say('output', function=spec.name)}\n{_indent(child.output.rstrip())}")
-        results.append({"case": case, "passed": passed, "output": "\n".join(lines), "scenes": scenes})
+        results.append({"case": case, "passed": passed, "output": "\n".join(lines), "panels": panels})
     return results
 
 
@@ -362,7 +362,7 @@ def _cascade_line(spec, case, i, child, inputs, expected, called) -> str:
 def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[str, Any]:
     """Gradescope's results dict.  ``output`` (which students see at once) counts only the cases
     they can see now: while hidden cases are not visible, their results are left out of it.
-    A case with scenes (a failing visible case, see :mod:`.pictures`) gets its picture, up to
+    A case with panels (a failing visible case, see :mod:`.pictures`) gets its picture, up to
     :data:`~.pictures.MAX_PICTURES` per submission: its test's ``output_format`` is "html"."""
     points = case_points(assignment)
     hide = assignment.hidden_visibility != "visible"
@@ -378,7 +378,7 @@ def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[
             got += score
             if not (case.hidden and hide):
                 seen, seen_max = seen + score, seen_max + each
-            png = pictures.render(o["scenes"]) if o.get("scenes") and drawn < pictures.MAX_PICTURES else None
+            png = pictures.render(o["panels"]) if o.get("panels") and drawn < pictures.MAX_PICTURES else None
             drawn += png is not None
             tests.append(
                 {

@@ -2,8 +2,9 @@
 
 A picture is two square panels from one fixed view, the student's result on the left and the
 reference on the right, framed alike: on the reference and the student's result near it (a wild
-result runs off its panel rather than shrinking the reference to a dot).  What a panel shows depends on what the graded
-function returns (:func:`case_scenes` tells them apart by the shapes of the reference outputs):
+result runs off its panel rather than shrinking the reference to a dot).  What a panel shows
+depends on what the graded function returns (:func:`case_panels` tells them apart by the shapes
+of the reference outputs):
 
 * ``bones``  (n, 4, 4) posed transforms of a skeleton (forward kinematics): each bone from its
   tail to its tip, as :func:`kinlab.tails` and :func:`kinlab.tips` place them with those transforms
@@ -38,7 +39,7 @@ from .messages import say
 from .spec import FunctionSpec
 
 __all__ = [
-    "MAX_BYTES", "MAX_PICTURES", "PANEL_PX", "Scene", "available", "case_scenes", "feedback_text", "html_feedback",
+    "MAX_BYTES", "MAX_PICTURES", "PANEL_PX", "Panel", "available", "case_panels", "feedback_text", "html_feedback",
     "project", "render", "report_page",
 ]  # fmt: skip
 
@@ -57,7 +58,7 @@ DIVIDER = (0.55, 0.55, 0.58)
 
 
 @dataclass(frozen=True)
-class Scene:
+class Panel:
     """What one panel shows, in world coordinates.
 
     bones    (m, 2, 3) segments (tail, tip) of the result's bones
@@ -103,23 +104,23 @@ def _kind(spec: FunctionSpec, inputs: dict[str, np.ndarray], want: np.ndarray) -
     return None
 
 
-def _scene(kind: str, inputs: dict[str, np.ndarray], value: np.ndarray) -> Scene:
+def _scene(kind: str, inputs: dict[str, np.ndarray], value: np.ndarray) -> Panel:
     """The panel of a result ``value`` (already checked: the reference's shape, finite numbers)."""
     skel = decode_skeleton(inputs)
     if kind == "bones":
-        return Scene(_segments(skel, value), _NONE, np.zeros((0, 2, 3)), _NONE)
+        return Panel(_segments(skel, value), _NONE, np.zeros((0, 2, 3)), _NONE)
     if kind == "pose":
         posed = skel.at(value)
         effectors = tips(posed, inputs["b"])
-        return Scene(_segments(posed, forward_kinematics(posed)), effectors, np.zeros((0, 2, 3)),
+        return Panel(_segments(posed, forward_kinematics(posed)), effectors, np.zeros((0, 2, 3)),
                      inputs["xb0"].reshape(-1, 3))  # fmt: skip
     T = inputs["T"] if "T" in inputs else forward_kinematics(skel)  # skinning's T: the posed input skeleton
-    return Scene(np.zeros((0, 2, 3)), value.reshape(-1, 3), _segments(skel, T), _NONE)
+    return Panel(np.zeros((0, 2, 3)), value.reshape(-1, 3), _segments(skel, T), _NONE)
 
 
-def case_scenes(
+def case_panels(
     spec: FunctionSpec, inputs: dict[str, np.ndarray], got: dict[str, np.ndarray], expected: dict[str, np.ndarray]
-) -> tuple[Scene, Scene] | None:
+) -> tuple[Panel, Panel] | None:
     """(the student's panel, the reference's panel) of one case, or None when it gets no picture.
 
     No picture when the function's result is not one of the kinds above, or the student's result
@@ -152,14 +153,14 @@ def project(points: np.ndarray) -> np.ndarray:
     return points @ _view().T
 
 
-def _extent(scene: Scene) -> np.ndarray:
-    """(2, 2) the lowest and highest picture coordinates of ``scene``."""
-    flat = project(np.concatenate([scene.bones.reshape(-1, 3), scene.points, scene.context.reshape(-1, 3),
-                                   scene.goals]))  # fmt: skip
+def _extent(panel: Panel) -> np.ndarray:
+    """(2, 2) the lowest and highest picture coordinates of ``panel``."""
+    flat = project(np.concatenate([panel.bones.reshape(-1, 3), panel.points, panel.context.reshape(-1, 3),
+                                   panel.goals]))  # fmt: skip
     return np.stack([flat.min(axis=0), flat.max(axis=0)])
 
 
-def _frame(yours: Scene, reference: Scene) -> tuple[np.ndarray, float]:
+def _frame(yours: Panel, reference: Panel) -> tuple[np.ndarray, float]:
     """The centre (2,) and half-width of the square that frames both panels: the reference and as
     much of the student's result as lies within :data:`_REACH` reference sizes of it."""
     lo, hi = _extent(reference)
@@ -169,7 +170,7 @@ def _frame(yours: Scene, reference: Scene) -> tuple[np.ndarray, float]:
     return 0.5 * (lo + hi), 0.5 * _MARGIN * float(np.max(hi - lo))
 
 
-def _draw(ax: Any, scene: Scene, centre: np.ndarray, half: float) -> None:
+def _draw(ax: Any, panel: Panel, centre: np.ndarray, half: float) -> None:
     from matplotlib.collections import LineCollection
 
     def flat(p: np.ndarray) -> np.ndarray:  # clipped: a far-off result still draws (off its panel)
@@ -178,12 +179,12 @@ def _draw(ax: Any, scene: Scene, centre: np.ndarray, half: float) -> None:
     ax.set_axis_off()
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
-    ax.add_collection(LineCollection(flat(scene.context), colors=[CONTEXT], linewidths=1.5))
-    ax.add_collection(LineCollection(flat(scene.bones), colors=[BONE], linewidths=2.0))
-    joints = flat(scene.bones.reshape(-1, 3))
+    ax.add_collection(LineCollection(flat(panel.context), colors=[CONTEXT], linewidths=1.5))
+    ax.add_collection(LineCollection(flat(panel.bones), colors=[BONE], linewidths=2.0))
+    joints = flat(panel.bones.reshape(-1, 3))
     ax.plot(joints[:, 0], joints[:, 1], "o", color=BONE, markersize=3, linestyle="none")
-    size = 2 if len(scene.points) > 50 else 4  # a skinned mesh's many vertices, or a few tips
-    points, goals = flat(scene.points), flat(scene.goals)
+    size = 2 if len(panel.points) > 50 else 4  # a skinned mesh's many vertices, or a few tips
+    points, goals = flat(panel.points), flat(panel.goals)
     ax.plot(points[:, 0], points[:, 1], "o", color=POINT, markersize=size, linestyle="none")
     ax.plot(goals[:, 0], goals[:, 1], "x", color=GOAL, markersize=7, markeredgewidth=2, linestyle="none")
 
@@ -201,10 +202,10 @@ def _palette() -> Any:
     return palette
 
 
-def render(scenes: tuple[Scene, Scene]) -> bytes | None:
+def render(panels: tuple[Panel, Panel]) -> bytes | None:
     """The PNG of (the student's, the reference's) panels side by side, or None above :data:`MAX_BYTES`.
 
-    Both panels are framed alike, so two equal scenes give two equal panels.
+    Both are framed alike, so a result equal to the reference gives two equal halves.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -213,9 +214,9 @@ def render(scenes: tuple[Scene, Scene]) -> bytes | None:
 
     fig = Figure(figsize=(2 * PANEL_PX / _DPI, PANEL_PX / _DPI), dpi=_DPI, facecolor=BACKGROUND)
     FigureCanvasAgg(fig)
-    centre, half = _frame(*scenes)
-    for k, scene in enumerate(scenes):
-        _draw(fig.add_axes((k / 2, 0.0, 0.5, 1.0)), scene, centre, half)
+    centre, half = _frame(*panels)
+    for k, panel in enumerate(panels):
+        _draw(fig.add_axes((k / 2, 0.0, 0.5, 1.0)), panel, centre, half)
     fig.add_artist(Line2D([0.5, 0.5], [0.0, 1.0], transform=fig.transFigure, color=DIVIDER, linewidth=1))
     canvas = fig.canvas
     canvas.draw()
