@@ -336,3 +336,14 @@ def test_kinlab_check_html_writes_a_page_with_the_pictures(assignment, submissio
     body = text.split("<body>", 1)[1].rsplit("</body>", 1)[0]
     tags, attributes = ALLOWED["tags"] | {"h1", "h2"}, {**ALLOWED["attributes"], "h2": {"class"}}
     assert sanitised(body, tags, attributes) == body
+
+
+def test_a_wild_result_runs_off_its_panel_and_the_reference_keeps_its_frame(assignment, inputs):
+    spec, case_in, want = _spec_and_case(assignment, inputs, "linear_blend_skinning", 1)
+    wild = [want["value"] * 1e6, want["value"] * 1e300, np.where(want["value"] > 0, 1.7e308, want["value"])]
+    reference = []
+    for value in wild:
+        with Image.open(io.BytesIO(pictures.render(pictures.case_panels(spec, case_in, {"value": value}, want)))) as im:
+            reference.append(np.asarray(im.convert("RGB"))[:, pictures.PANEL_PX + 2 :])
+    assert np.array_equal(reference[0], reference[1])  # framed alike however far off it is
+    assert (reference[2] != reference[2][0, 0]).any(axis=-1).sum() > 100  # the largest floats: still drawn

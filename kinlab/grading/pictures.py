@@ -27,7 +27,7 @@ import html
 import importlib.util
 import io
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -50,7 +50,8 @@ _SHADES = 4  # blends of each colour with the background in the PNG's palette (a
 _DPI = 100
 _MARGIN = 1.15  # the framed extent times this fills a panel
 _REACH = 1.0  # the frame takes in the student's result up to this many reference sizes beyond the reference
-_FAR = 1e3  # a student's coordinates are clipped to this many panel sizes (Agg with 1e300 is no picture)
+_HUGE = 1e100  # a student's numbers are clipped to ±this (1e308 would overflow to inf in the projection)
+_FAR = 1e3  # a student's coordinates are clipped to this many panel sizes (Agg cannot draw at 1e300)
 BONE = (0.20, 0.40, 0.80)
 CONTEXT = (0.78, 0.78, 0.80)  # the posed input skeleton behind points
 POINT = (0.90, 0.45, 0.10)
@@ -67,18 +68,15 @@ class Panel:
     goals    (g, 3) IK goals, drawn as crosses
     """
 
-    bones: np.ndarray
-    points: np.ndarray
-    context: np.ndarray
-    goals: np.ndarray
+    bones: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    context: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)))
+    goals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def available() -> bool:
     """Whether pictures can be drawn here (matplotlib is installed; the Gradescope bundle installs it)."""
     return importlib.util.find_spec("matplotlib") is not None
-
-
-_NONE = np.zeros((0, 3))
 
 
 def _segments(skel, T: np.ndarray) -> np.ndarray:
@@ -104,18 +102,17 @@ def _kind(spec: FunctionSpec, inputs: dict[str, np.ndarray], want: np.ndarray) -
     return None
 
 
-def _scene(kind: str, inputs: dict[str, np.ndarray], value: np.ndarray) -> Panel:
+def _panel(kind: str, inputs: dict[str, np.ndarray], value: np.ndarray) -> Panel:
     """The panel of a result ``value`` (already checked: the reference's shape, finite numbers)."""
     skel = decode_skeleton(inputs)
     if kind == "bones":
-        return Panel(_segments(skel, value), _NONE, np.zeros((0, 2, 3)), _NONE)
+        return Panel(bones=_segments(skel, value))
     if kind == "pose":
         posed = skel.at(value)
-        effectors = tips(posed, inputs["b"])
-        return Panel(_segments(posed, forward_kinematics(posed)), effectors, np.zeros((0, 2, 3)),
-                     inputs["xb0"].reshape(-1, 3))  # fmt: skip
+        return Panel(bones=_segments(posed, forward_kinematics(posed)), points=tips(posed, inputs["b"]),
+                     goals=inputs["xb0"].reshape(-1, 3))  # fmt: skip
     T = inputs["T"] if "T" in inputs else forward_kinematics(skel)  # skinning's T: the posed input skeleton
-    return Panel(np.zeros((0, 2, 3)), value.reshape(-1, 3), _segments(skel, T), _NONE)
+    return Panel(points=value.reshape(-1, 3), context=_segments(skel, T))
 
 
 def case_panels(
@@ -136,7 +133,8 @@ def case_panels(
     value = value.astype(np.float64)
     if not np.isfinite(value).all():
         return None
-    return _scene(kind, inputs, value), _scene(kind, inputs, want.astype(np.float64))
+    value = np.clip(value, -_HUGE, _HUGE)  # far off any frame, and its products stay finite
+    return _panel(kind, inputs, value), _panel(kind, inputs, want.astype(np.float64))
 
 
 def _view() -> np.ndarray:
