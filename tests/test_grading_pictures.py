@@ -10,6 +10,7 @@ import dataclasses
 import io
 import json
 import re
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import jsonschema
@@ -22,6 +23,7 @@ from hypothesis import strategies as st
 import kinlab as kl
 from kinlab.cli import main
 from kinlab.grading import grade_submission, load_assignment, pictures
+from kinlab.grading.build import _why
 from kinlab.grading.cases import decode_skeleton
 from kinlab.grading.grader import load_cases, write_results
 from kinlab.notebook.look import CAMERA_DIRECTION, CAMERA_UP
@@ -347,3 +349,20 @@ def test_a_wild_result_runs_off_its_panel_and_the_reference_keeps_its_frame(assi
             reference.append(np.asarray(im.convert("RGB"))[:, pictures.PANEL_PX + 2 :])
     assert np.array_equal(reference[0], reference[1])  # framed alike however far off it is
     assert (reference[2] != reference[2][0, 0]).any(axis=-1).sum() > 100  # the largest floats: still drawn
+
+
+def test_pictures_drawn_at_once_in_threads_are_those_drawn_one_by_one(assignment, inputs):
+    """grade-batch --jobs grades in threads: each picture is its own Agg figure, without pyplot."""
+    panels = []
+    for function, index in (("forward_kinematics", 2), ("linear_blend_skinning", 0), ("projected_gradient_descent", 1)):
+        spec, case_in, want = _spec_and_case(assignment, inputs, function, index)
+        panels.append(pictures.case_panels(spec, case_in, {"value": want["value"] * 0.9}, want))
+    alone = [pictures.render(p) for p in panels]
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        together = list(pool.map(pictures.render, panels * 4))
+    assert together == alone * 4 and len(set(alone)) == 3
+
+
+def test_the_build_reads_the_text_of_a_pictured_test(results):
+    pictured = next(t for t in results["tests"] if t["output_format"] == "html")
+    assert _why(pictured).startswith("Wrong result: the result:") and "<" not in _why(pictured)

@@ -137,7 +137,7 @@ MESSAGES: dict[str, str] = {
     # the picture of a failing visible case (kinlab/grading/pictures.py), and its page
     "picture_caption": (
         "Left: your result; right: the reference, both from the same fixed view "
-        "(bones in blue, points in orange, goals as red crosses)."
+        "(bones in blue, points in orange, the posed input skeleton in grey, goals as red crosses)."
     ),
     "picture_alt": "Your result of {function} beside the reference.",
     # the score lines
