@@ -134,6 +134,12 @@ MESSAGES: dict[str, str] = {
     "returned_not_objective": "{what} returned {value}; expected a tuple (f, grad_f, proj_z) of functions",
     "value_array": "a numpy array of shape {shape} and dtype {dtype}",
     "value_other": "a {type} ({text})",
+    # the picture of a failing visible case (kinlab/grading/pictures.py), and its page
+    "picture_caption": (
+        "Left: your result; right: the reference, both from the same fixed view "
+        "(bones in blue, points in orange, the posed input skeleton in grey, goals as red crosses)."
+    ),
+    "picture_alt": "Your result of {function} beside the reference.",
     # the score lines
     "visible_total": "Visible cases: {got:g} / {most:g} points (hidden cases, {hidden:g} more points, are {when})",
     "total": "Score: {got:g} / {most:g}",
