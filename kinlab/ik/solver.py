@@ -29,6 +29,7 @@ from ``a0`` with a weak posture term, so that the pose follows the targets witho
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -218,6 +219,18 @@ def solve_ik_batch(
 # The problem: validated inputs, laid out for the solver
 
 
+def _compiled():
+    """The compiled iteration (module ``kinlab.ik._compiled``), or None without numba or with
+    ``KINLAB_NO_NUMBA`` set (read for each solve)."""
+    if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
+        return None
+    try:
+        from . import _compiled as kernel
+    except ImportError:  # numba is not installed (or does not support this numpy)
+        return None
+    return kernel
+
+
 def _nonneg(w: np.ndarray, name: str) -> None:
     if (w < 0).any():
         i = int(np.argmax(w < 0))
@@ -354,6 +367,14 @@ class _Problem:
         self.eye = np.eye(min(3 * items.bone.size, self.cols.size))
         on_chain = st.below[bones].any(axis=0)  # bones whose length can carry an effector
         self.reach = float(skeleton.length[on_chain].sum())
+        self.kernel = _compiled()
+        if self.kernel is not None:  # the chain as the compiled iteration reads it (see _step)
+            tree, chain = self.chain.tree, self.chain
+            self.kernel_chain = (
+                tree.parent.astype(np.int64), np.where(tree.z_axis, 2, 0).astype(np.int64),
+                tree.A0, tree.A1, tree.A2, chain.item_q.astype(np.int64), np.ascontiguousarray(chain.local[..., 0]),
+                np.ascontiguousarray(chain.mask[..., 0]), self.sqrt_w, checked, self.lo, self.hi, self.dual,
+            )  # fmt: skip
 
     @classmethod
     def build(cls, skeleton, targets, bones, *, weights, orientations, orientation_weights, a0, batched) -> _Problem:
@@ -572,7 +593,7 @@ class _Rows:
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray, alone: bool = True) -> _Rows:
         """Rows of ``owner`` (A,) problems starting at ``x`` (A, nf); ``alone``: no two rows share a problem."""
         target, ref = prob.target[owner], prob.x0[owner]
-        at = _evaluate(prob, run, x, target, ref)
+        at = _evaluate(prob, run, np.array(x, dtype=float), target, ref)  # its own x: the iterations move it in place
         A = owner.size
         return cls(
             owner=owner,
@@ -653,9 +674,11 @@ def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Bes
             why = _MAX_ITERS if it == run.max_iters else _MAX_TIME if late else _STATIONARY
             best.fold(rows, np.ones(rows.owner.size, dtype=bool), why)
             break
-        it += 1
+        # Without a callback or a clock to look at between iterations, the compiled iteration runs
+        # on until a row reaches or ends (what the top of this loop looks for).
+        steps, end = _step(prob, run, rows, 1 if report is not None or clock else run.max_iters - it)
+        it += steps
         last[rows.owner] = it
-        end = _iterate(prob, run, rows)
         if report is not None:
             now = best.x.copy(), best.E.copy()
             now[0][rows.owner], now[1][rows.owner] = rows.at.x, rows.at.E
@@ -669,6 +692,21 @@ def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Bes
                 if not rows.owner.size:
                     break
     best.its += last
+
+
+def _step(prob: _Problem, run: _Settings, rows: _Rows, steps: int) -> tuple[int, np.ndarray | None]:
+    """LM iterations on every row: one (numpy, :func:`_iterate`), or compiled, up to ``steps``, until a
+    row reaches its targets or ends.  Returns the iterations run and the rows' end codes of the
+    last (see :func:`_iterate`)."""
+    if prob.kernel is None:
+        return 1, _iterate(prob, run, rows)
+    at, end = rows.at, np.zeros(rows.owner.size, dtype=np.int64)
+    patience = -1.0 if run.patience is None else float(run.patience)
+    done = prob.kernel.iterate(
+        *prob.kernel_chain, rows.target, rows.ref, at.x, at.F, at.p, at.r, at.E, at.gap,
+        rows.mu, rows.nu, rows.scale, rows.slow, rows.Jt, rows.moved, end, run.lam, run.tol2, patience, steps,
+    )  # fmt: skip
+    return done, end if end.any() else None
 
 
 def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray | None:
