@@ -165,6 +165,7 @@ def run_chain(quick: bool) -> Section:
         except ImportError as exc:
             notes.append(f"{name}: not installed ({exc.name})")
             continue
+        solve(X[0])  # untimed: the first call loads what each solver loads lazily (kinlab: its compiled kernel)
         ok, its, ts = [], [], []
         for x in X:
             t0 = now()
@@ -180,6 +181,7 @@ def run_chain(quick: bool) -> Section:
         )
     B = 200 if quick else 1000
     XB = targets(skel, B, seed=SEED + 1)
+    kl.solve_ik_batch(skel, XB[:2, None], [N_BONES - 1])  # untimed, as above
     t0 = now()
     rb = kl.solve_ik_batch(skel, XB[:, None], [N_BONES - 1])
     tb = now() - t0
@@ -198,8 +200,9 @@ def run_chain(quick: bool) -> Section:
         f"limits (seed {SEED}); every solver starts from rest. Success = tip within {TOL:g} of the target (chain "
         "length 1) and the angles inside the limits, judged by kinlab's FK of the returned angles. Iterations: PGD "
         "steps, LM iterations (kinlab, restarts included), function evaluations (scipy), LM iterations over all "
-        "searches (roboticstoolbox); ikpy does not report them. Each target is solved once; times are per target."
-        + (" " + "; ".join(notes) + "." if notes else "")
+        "searches (roboticstoolbox); ikpy does not report them. Each target is solved once, after one untimed "
+        "solve per method (which loads what the method loads lazily: kinlab its compiled kernel); times are per "
+        "target." + (" " + "; ".join(notes) + "." if notes else "")
     )
     sec.body.append(table(["method", "success", "median iterations", "median time", "p95 time"], rows))
     k = stats.get("kinlab solve_ik")
@@ -316,6 +319,7 @@ def run_trees(quick: bool) -> Section:
         for name, make in names.items():
             solve, st = make(skel, bones), stats[name]
             kinlab = name.startswith("kinlab")
+            solve(None, goals[0])  # untimed, as in the chain's table
             times, its, ok = [], [], []
             for x in goals[: n_targets if kinlab else n_scipy]:  # cold: from the rest pose (scipy is slow)
                 t0 = now()

@@ -593,7 +593,8 @@ class _Rows:
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray, alone: bool = True) -> _Rows:
         """Rows of ``owner`` (A,) problems starting at ``x`` (A, nf); ``alone``: no two rows share a problem."""
         target, ref = prob.target[owner], prob.x0[owner]
-        at = _evaluate(prob, run, np.array(x, dtype=float), target, ref)  # its own x: the iterations move it in place
+        at = _evaluate(prob, run, np.array(x, dtype=float, order="C"), target, ref)  # its own x: moved in place
+        at.F, at.p = np.ascontiguousarray(at.F), np.ascontiguousarray(at.p)  # (one layout: one compiled kernel)
         A = owner.size
         return cls(
             owner=owner,
