@@ -1,9 +1,11 @@
 """solve_ik on character-like trees with five effectors and joint limits: reach, warm starts,
-the time budget, and the closest feasible pose when the targets are out of reach."""
+the time budget, the closest feasible pose when the targets are out of reach, and the compiled
+iteration against numpy's."""
 
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from scipy.optimize import Bounds, least_squares, minimize
 from strategies import limbed_tree, limbed_trees
@@ -204,3 +206,34 @@ def test_a_dragged_hand_moves_the_pose_smoothly():
         pose = res.angles
     assert reached >= 10  # the drag did start within reach
     assert res.residual[1] > 0.1  # the drag did end out of reach
+
+
+def test_the_compiled_and_the_numpy_iteration_agree(monkeypatch):
+    # The same search in two arithmetics (sums in another order): the same stops, the same poses to
+    # rounding, on reachable targets (cold, with restarts) and along a drag (warm), for the chain,
+    # the demo rigs and the course-like limbed trees.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    problems = []
+    for name in ("character", "robot-arm", "finger"):
+        rig = kl.demo_rig(name)
+        problems.append((rig.skeleton, np.array(rig.ik_bones)))
+    joints = np.column_stack([np.linspace(0, 1, 11), np.zeros((11, 2))])  # a 10-bone chain, bends ±60°
+    hi = np.tile([180.0, 60.0, 180.0], (10, 1))
+    problems.append((kl.Skeleton.from_joints(joints, xzx_min=-hi, xzx_max=hi), np.array([9])))
+    problems += [limbed_tree(np.random.default_rng(seed), 18) for seed in (3, 4)]
+    rng = np.random.default_rng(12)
+    for skel, bones in problems:
+        lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+        poses = rng.uniform(lo, hi, (6, *lo.shape))
+        targets = kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses))
+        nearby = kl.tips(skel, bones, T=kl.forward_kinematics(skel, 0.95 * poses[:-1] + 0.05 * poses[1:]))
+        answers = {}
+        for flag in ("0", "1"):
+            monkeypatch.setenv("KINLAB_NO_NUMBA", flag)
+            cold = [kl.solve_ik(skel, x, bones) for x in targets]
+            warm = [kl.solve_ik(skel, x, bones, a0=a0) for x, a0 in zip(nearby, poses, strict=False)]
+            answers[flag] = cold + warm
+        for compiled, plain in zip(answers["0"], answers["1"], strict=True):
+            assert compiled.reason == plain.reason == "reached"
+            assert compiled.residual.max() <= 1e-6 and plain.residual.max() <= 1e-6
+            np.testing.assert_allclose(compiled.angles, plain.angles, atol=1e-6)

@@ -1,5 +1,6 @@
 """solve_ik / solve_ik_batch: reaching, limits, closest feasible poses, orientations, weights,
-the regulariser, batching, callbacks and input errors."""
+the regulariser, batching, callbacks and input errors; each on the compiled iteration (numba) and
+on numpy."""
 
 import numpy as np
 import pytest
@@ -9,6 +10,18 @@ from scipy.optimize import least_squares
 from strategies import random_tree
 
 import kinlab as kl
+
+
+@pytest.fixture(autouse=True, params=["numba", "numpy"])
+def backend(request, monkeypatch):
+    """Every test here runs on the compiled LM iteration (numba, the `fast` extra) and on numpy
+    (``KINLAB_NO_NUMBA=1``, read by each solve)."""
+    if request.param == "numba":
+        pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+        monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    else:
+        monkeypatch.setenv("KINLAB_NO_NUMBA", "1")
+    return request.param
 
 
 def random_poses(skel, count, seed):

@@ -208,6 +208,19 @@ def _box_step(Jt, r, g, x, ref, lo, hi, mu, lam, dual, fixed, moved, x_try, M, y
 
 
 @_jit
+def evaluate(
+    parent, axis_col, A0, A1, A2, item_q, local, mask, sqrt_w, checked, lo, hi, dual,
+    target, ref, x, F, p, r, E, gap, lam,
+):  # fmt: skip
+    """``solver._evaluate`` on every row: the frames F (A, nf, 4, 4), items p (A, m, 3), weighted
+    residuals r (A, 3m), energies E (A,) and worst squared misses gap (A,) at x (A, nf), in place."""
+    for a in range(x.shape[0]):
+        E[a], gap[a] = _evaluate(
+            x[a], parent, A0, A1, A2, item_q, local, sqrt_w, checked, target[a], ref[a], lam, F[a], p[a], r[a]
+        )
+
+
+@_jit
 def iterate(
     parent, axis_col, A0, A1, A2, item_q, local, mask, sqrt_w, checked, lo, hi, dual,
     target, ref, x, F, p, r, E, gap, mu, nu, scale, slow, Jt, moved, end,

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
@@ -231,6 +232,24 @@ def _compiled():
     return kernel
 
 
+_KERNEL_CHAINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Chain -> its arrays, see below
+
+
+def _kernel_chain(prob: _Problem) -> tuple:
+    """The chain and limits of ``prob`` as the compiled kernels read them (their leading arguments),
+    prepared once per chain (the skeleton's engine keeps its recent chains)."""
+    chain = prob.chain
+    arrays = _KERNEL_CHAINS.get(chain)
+    if arrays is None:
+        tree = chain.tree
+        arrays = _KERNEL_CHAINS[chain] = (
+            tree.parent.astype(np.int64), np.where(tree.z_axis, 2, 0).astype(np.int64), tree.A0, tree.A1, tree.A2,
+            chain.item_q.astype(np.int64), np.ascontiguousarray(chain.local[..., 0]),
+            np.ascontiguousarray(chain.mask[..., 0]), prob.sqrt_w, prob.sqrt_w > 0, prob.lo, prob.hi, prob.dual,
+        )  # fmt: skip
+    return arrays
+
+
 def _nonneg(w: np.ndarray, name: str) -> None:
     if (w < 0).any():
         i = int(np.argmax(w < 0))
@@ -368,13 +387,8 @@ class _Problem:
         on_chain = st.below[bones].any(axis=0)  # bones whose length can carry an effector
         self.reach = float(skeleton.length[on_chain].sum())
         self.kernel = _compiled()
-        if self.kernel is not None:  # the chain as the compiled iteration reads it (see _step)
-            tree, chain = self.chain.tree, self.chain
-            self.kernel_chain = (
-                tree.parent.astype(np.int64), np.where(tree.z_axis, 2, 0).astype(np.int64),
-                tree.A0, tree.A1, tree.A2, chain.item_q.astype(np.int64), np.ascontiguousarray(chain.local[..., 0]),
-                np.ascontiguousarray(chain.mask[..., 0]), self.sqrt_w, checked, self.lo, self.hi, self.dual,
-            )  # fmt: skip
+        if self.kernel is not None:
+            self.kernel_chain = _kernel_chain(self)
 
     @classmethod
     def build(cls, skeleton, targets, bones, *, weights, orientations, orientation_weights, a0, batched) -> _Problem:
@@ -556,6 +570,12 @@ _POINT_FIELDS = tuple(f.name for f in fields(_Point))  # (looked up once: fields
 
 def _evaluate(prob: _Problem, run: _Settings, x: np.ndarray, target: np.ndarray, ref: np.ndarray) -> _Point:
     """The rows' point at unknowns ``x`` (A, nf), for targets (A, m, 3) and posture poses ``ref`` (A, nf)."""
+    if prob.kernel is not None:
+        A, m = x.shape[0], prob.chain.item_q.size
+        F, p, r = np.empty((A, x.shape[1], 4, 4)), np.empty((A, m, 3)), np.empty((A, 3 * m))
+        E, gap = np.empty(A), np.empty(A)
+        prob.kernel.evaluate(*prob.kernel_chain, target, ref, x, F, p, r, E, gap, run.lam)
+        return _Point(x, F, p, r, E, gap)
     chain = prob.chain
     F = chain.frames(x)
     p = chain.points(F)
@@ -594,7 +614,6 @@ class _Rows:
         """Rows of ``owner`` (A,) problems starting at ``x`` (A, nf); ``alone``: no two rows share a problem."""
         target, ref = prob.target[owner], prob.x0[owner]
         at = _evaluate(prob, run, np.array(x, dtype=float, order="C"), target, ref)  # its own x: moved in place
-        at.F, at.p = np.ascontiguousarray(at.F), np.ascontiguousarray(at.p)  # (one layout: one compiled kernel)
         A = owner.size
         return cls(
             owner=owner,
