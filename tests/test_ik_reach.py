@@ -7,8 +7,9 @@ import time
 import numpy as np
 import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import Bounds, least_squares, minimize
-from strategies import limbed_tree, limbed_trees
+from strategies import limbed_tree, limbed_trees, posed_tree
 
 import kinlab as kl
 
@@ -237,3 +238,42 @@ def test_the_compiled_and_the_numpy_iteration_agree(monkeypatch):
             assert compiled.reason == plain.reason == "reached"
             assert compiled.residual.max() <= 1e-6 and plain.residual.max() <= 1e-6
             np.testing.assert_allclose(compiled.angles, plain.angles, atol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(posed_tree(max_bones=8), st.integers(0, 2**16), st.booleans())
+def test_the_compiled_frames_and_jacobian_match_fk_and_finite_differences(skel, seed, directions):
+    # The kernels' own pieces, checked independently: the items by kinlab's FK of the pose, the
+    # Jacobian of the weighted residuals by central differences of the kernels' evaluation.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    from kinlab.ik import _compiled, solver
+
+    rng = np.random.default_rng(seed)
+    bones = rng.choice(skel.n_bones, size=rng.integers(1, min(3, skel.n_bones) + 1), replace=False)
+    targets = kl.tips(skel, bones) + rng.normal(size=(bones.size, 3))
+    orientations = rng.normal(size=(bones.size, 3)) if directions else None
+    prob = solver._Problem.build(
+        skel, targets, bones, weights=rng.uniform(0.5, 2.0, bones.size), orientations=orientations,
+        orientation_weights=1.0, a0=None, batched=False,
+    )  # fmt: skip
+    chain, (nf, m) = solver._kernel_chain(prob), (prob.lo.size, prob.chain.item_q.size)
+
+    def evaluate(x):
+        A = len(x)
+        F, p, r, E, gap = np.empty((A, nf, 4, 4)), np.empty((A, m, 3)), np.empty((A, 3 * m)), np.empty(A), np.empty(A)
+        _compiled.evaluate(*chain, prob.target[[0] * len(x)], prob.x0[[0] * len(x)], x, F, p, r, E, gap, 0.0)
+        return F, p, r, E
+
+    x = np.clip(prob.x0 + rng.normal(scale=0.3, size=prob.x0.shape), prob.lo, prob.hi)
+    F, p, r, E = evaluate(x)
+    pose = skel.at(prob.pose(x)[0])
+    np.testing.assert_allclose(p[0, : bones.size], kl.tips(pose, bones), atol=1e-10)
+    np.testing.assert_allclose(E, [np.sum(r**2)], rtol=1e-12)
+    if directions:  # the posed x-axes of the effectors' frames
+        axes = (kl.forward_kinematics(pose)[bones] @ skel.rest_T[bones])[:, :3, 0]
+        np.testing.assert_allclose(p[0, bones.size :], axes, atol=1e-10)
+    Jt = np.empty((nf, 3 * m))
+    _compiled._jacobian(F[0], p[0], chain[1], chain[6], chain[7], Jt)
+    h = 1e-6
+    fd = (evaluate(x + h * np.eye(nf))[2] - evaluate(x - h * np.eye(nf))[2]) / (2 * h)
+    np.testing.assert_allclose(Jt, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
