@@ -277,3 +277,18 @@ def test_the_compiled_frames_and_jacobian_match_fk_and_finite_differences(skel, 
     h = 1e-6
     fd = (evaluate(x + h * np.eye(nf))[2] - evaluate(x - h * np.eye(nf))[2]) / (2 * h)
     np.testing.assert_allclose(Jt, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_compiled_batches_of_any_size_equal_one_by_one(monkeypatch):
+    # Eight out-of-reach problems run their restarts in rounds of 64 rows, past the numpy frames'
+    # switch to level-by-level products (Chain.BATCH_LEVELS): the compiled rows still agree to the bit.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    rig = kl.demo_rig("character")
+    targets, _ = reachable(rig.skeleton, rig.ik_bones, 8, seed=13)
+    targets += 3.0
+    batch = kl.solve_ik_batch(rig, targets)
+    for i, x in enumerate(targets):
+        one = kl.solve_ik(rig, x)
+        np.testing.assert_array_equal(batch.angles[i], one.angles)
+        assert batch.reason[i] == one.reason and batch.iterations[i] == one.iterations

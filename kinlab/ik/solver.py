@@ -12,10 +12,10 @@ its start angle.
 Each iteration takes the damped Gauss–Newton step inside the joint limits: joints at a limit and
 pushed outwards are held, a joint the step would carry past its limit stops there and the others
 are solved again without it (an active set; clamping the free step instead bends it away from the
-descent direction and stalls against the limits).  A step is kept when E drops; the damping then shrinks
-by how well the linear model predicted the drop, capped by E where the model was exact (so that
-close to a solution the steps are Gauss–Newton's, converging quadratically) and by a multiple of
-‖r‖ otherwise; after a rejected step it grows, ever faster.
+descent direction and stalls against the limits).  A step is kept when E drops; the damping then
+shrinks by how well the linear model predicted the drop, capped by E where the model was exact (so
+that close to a solution the steps are Gauss–Newton's, converging quadratically) and by a multiple
+of ‖r‖ otherwise; after a rejected step it grows, ever faster.
 
 A cold solve (no ``a0``: from the skeleton's pose) starts its joints that sit exactly at a limit a
 little inside it (a straight limb at its limit is a singular pose, from which the first step often
@@ -25,6 +25,13 @@ the best pose so far, half spread over the limits; the best pose of a problem wh
 gave up is then polished to convergence.  A warm solve (``a0`` given: dragging) runs one attempt
 from ``a0`` with a weak posture term, so that the pose follows the targets without jumps.
 :func:`solve_ik_batch` runs the same on many problems at once, vectorised over the batch.
+
+With numba installed (the ``fast`` extra), the iterations run compiled (:mod:`kinlab.ik._compiled`:
+the same steps, summed in loop order), whole attempts per call when no callback or ``max_time``
+needs to look between iterations; a solve is then some ten times faster, most of what is left being
+the set-up around the search.  They are compiled on first use and cached on disk (about 10 s of CPU
+once per machine).  ``KINLAB_NO_NUMBA=1`` in the environment, read by each solve, keeps to numpy,
+whose answers agree to rounding.
 """
 
 from __future__ import annotations
@@ -205,9 +212,10 @@ def solve_ik_batch(
     returns       :class:`IKResult` with a leading B axis on every field (``reason`` a (B,) str array)
     Other arguments as :func:`solve_ik`; problem ``i`` gets the answer of
     ``solve_ik(skeleton, targets[i], ...)``: every row of the search takes the same arithmetic
-    alone and in a batch, so the two agree to the bit while a round runs fewer than 48 rows (6
-    problems' restarts); larger rounds compose the frames level by level, the same products
-    associated otherwise (a few ulps, which a search that ends on ``max_iters`` can amplify).
+    alone and in a batch, so the two agree to the bit: always with the compiled iterations, and
+    with numpy's while a round runs fewer than 48 rows (6 problems' restarts); larger rounds then
+    compose the frames level by level, the same products associated otherwise (a few ulps, which a
+    search that ends on ``max_iters`` can amplify).
     """
     prob = _Problem.build(
         skeleton, targets, bones, weights=weights, orientations=orientations,
