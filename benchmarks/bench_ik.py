@@ -401,19 +401,18 @@ def _reached(skel: kl.Skeleton, bones: np.ndarray, a: np.ndarray, x: np.ndarray,
     return inside and miss <= 1e-6 * max(size, 1.0)  # solve_ik's default tol is 1e-6 units
 
 
-# --- where the time of one cold chain solve goes ------------------------------------------------
-
-PROFILED = ["build", "_evaluate", "frames", "jacobian", "_box_step", "solve", "_adapt", "_levenberg_marquardt"]
+# --- where the time goes, and how the searches run (python benchmarks/bench_ik.py) --------------
 
 
-def profile(count: int = 100) -> None:
-    """cProfile of ``count`` cold chain solves: each step's share of the time (with what it calls)."""
+def profile(count: int = 100, top: int = 12) -> None:
+    """cProfile of ``count`` cold chain solves: the functions that take the most time (with what they
+    call), as shares of the whole; kinlab's compiled iteration unless ``KINLAB_NO_NUMBA=1``."""
     import cProfile
     import pstats
 
     skel = chain()
     X = targets(skel, count)
-    kl.solve_ik(skel, X[0][None], [N_BONES - 1])  # warm the caches (the chain's prepared structure)
+    kl.solve_ik(skel, X[0][None], [N_BONES - 1])  # warm the caches (the chain's prepared structure, the kernel)
     iterations = sum(kl.solve_ik(skel, x[None], [N_BONES - 1]).iterations for x in X)
     prof = cProfile.Profile()
     prof.enable()
@@ -421,15 +420,52 @@ def profile(count: int = 100) -> None:
         kl.solve_ik(skel, x[None], [N_BONES - 1])
     prof.disable()
     stats = pstats.Stats(prof)
-    share = {}
-    for (_, _, name), (_, calls, _, cumulative, _) in stats.stats.items():
-        if name in PROFILED:  # (np.linalg.solve is the only "solve" that runs here)
-            share[name] = (share.get(name, (0, 0.0))[0] + calls, share.get(name, (0, 0.0))[1] + cumulative)
-    print(f"{count} cold solves of the {N_BONES}-bone chain, {iterations} LM iterations in all")
-    for name in PROFILED:
-        calls, cumulative = share.get(name, (0, 0.0))
-        print(f"{name:22s} {100 * cumulative / stats.total_tt:5.1f}% of the time, {calls} calls")
+    print(f"{count} cold solves of the {N_BONES}-bone chain, {iterations} LM iterations in all; by cumulative time:")
+    rows = sorted(stats.stats.items(), key=lambda item: -item[1][3])
+    for (path, line, name), (_, calls, tottime, cumulative, _) in rows[1 : top + 1]:
+        where = f"{path.rsplit('/', 1)[-1]}:{line} {name}" if line else name
+        share, own = 100 * cumulative / stats.total_tt, 100 * tottime / stats.total_tt
+        print(f"  {share:5.1f}%  (own {own:4.1f}%)  {calls:6d} calls  {where}")
+
+
+def searches(count: int = 40) -> None:
+    """How the cold five-effector solves run (trees and demo character, seed ``SEED``): per solve, the
+    LM runs (the first attempt, then rounds of restarts and a polish) and the iterations of each."""
+    from kinlab.ik import solver
+
+    runs: list[int] = []
+    plain = solver._levenberg_marquardt
+
+    def counted(prob, run, rows, best, report):  # the iterations of each run, from the problem's count
+        before = best.its.copy()
+        plain(prob, run, rows, best, report)
+        runs.append(int((best.its - before).max()))
+
+    per_solve = []
+    solver._levenberg_marquardt = counted
+    try:
+        for _, skel, bones in tree_rigs(10):
+            if len(bones) != 5:
+                continue
+            poses = feasible_poses(skel, count, seed=SEED)
+            for x in kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses)):
+                runs.clear()
+                kl.solve_ik(skel, x, bones)
+                per_solve.append(list(runs))
+    finally:
+        solver._levenberg_marquardt = plain
+    n_runs = np.array([len(r) for r in per_solve])
+    first = np.array([r[0] for r in per_solve])
+    later = np.array([i for r in per_solve for i in r[1:]])
+    print(f"{len(per_solve)} cold five-effector solves: LM runs per solve (1 = the first attempt alone):")
+    for k in range(1, n_runs.max() + 1):
+        if (n_runs == k).any():
+            print(f"  {k} run(s): {100 * np.mean(n_runs == k):5.1f}% of the solves")
+    print(f"  iterations of the first attempt: median {np.median(first):.0f}, p95 {np.percentile(first, 95):.0f}")
+    if later.size:
+        print(f"  iterations of each later run: median {np.median(later):.0f}, p95 {np.percentile(later, 95):.0f}")
 
 
 if __name__ == "__main__":
     profile()
+    searches()

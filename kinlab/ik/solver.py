@@ -36,6 +36,7 @@ whose answers agree to rounding.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 import weakref
@@ -233,6 +234,11 @@ def _compiled():
     ``KINLAB_NO_NUMBA`` set (read for each solve)."""
     if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
         return None
+    return _load_compiled()
+
+
+@functools.cache
+def _load_compiled():
     try:
         from . import _compiled as kernel
     except ImportError:  # numba is not installed (or does not support this numpy)
