@@ -130,7 +130,8 @@ def _cholesky_solve(M, b):
 @_jit
 def _damped_step(Jt, r, fixed, x, ref, c, lam, dual, M, y, d):
     """``solver._damped_step`` for one row: d (nf,) minimising ‖r + J·d‖² + λ‖x - ref + d‖² + c'‖d‖²
-    over the joints not ``fixed`` (0 on those), c = λ + μ; M (n, n) and y (n,) are scratch."""
+    over the joints not ``fixed`` (0 on those), c = λ + μ; M (n, n) and y (n,) are scratch, n the
+    size of the smaller system (3m when ``dual``, else nf)."""
     nf, n3 = Jt.shape
     if dual:  # (JᵀJ + cI)⁻¹ Jᵀ = Jᵀ (JJᵀ + cI)⁻¹, with the posture term's pull split off
         k = lam / c
@@ -148,7 +149,7 @@ def _damped_step(Jt, r, fixed, x, ref, c, lam, dual, M, y, d):
                     if not fixed[j]:
                         acc -= k * (x[j] - ref[j]) * Jt[j, u]
             y[u] = acc
-        _cholesky_solve(M[:n3, :n3], y[:n3])
+        _cholesky_solve(M, y)
         for j in range(nf):
             if fixed[j]:
                 d[j] = 0.0
@@ -173,7 +174,7 @@ def _damped_step(Jt, r, fixed, x, ref, c, lam, dual, M, y, d):
             if lam:
                 acc += lam * (x[i] - ref[i])
         y[i] = acc
-    _cholesky_solve(M[:nf, :nf], y[:nf])
+    _cholesky_solve(M, y)
     for i in range(nf):
         d[i] = -y[i]
 
@@ -235,7 +236,7 @@ def iterate(
     n = min(n3, nf)
     g, delta, x_try, step_moved = np.empty(nf), np.empty(nf), np.empty(nf), np.empty(nf)
     fixed = np.empty(nf, dtype=np.bool_)
-    M, y = np.empty((n, n)), np.empty(max(n3, nf))
+    M, y = np.empty((n, n)), np.empty(n)  # the smaller system's
     F2, p2, r2 = np.empty(F.shape[1:]), np.empty((m, 3)), np.empty(n3)
     for it in range(steps):
         stop = False
@@ -295,11 +296,17 @@ def iterate(
                 slow[a] = 0.0 if accept and drop > _SLOW * E1 else slow[a] + (1.0 if accept else 0.5)
                 if slow[a] >= patience and not stalled:
                     end[a] = _GAVE_UP
-            if accept:
-                x[a] = x_try
-                F[a] = F2
-                p[a] = p2
-                r[a] = r2
+            if accept:  # (element loops: slice assignments double numba's compile time)
+                for j in range(nf):
+                    x[a, j] = x_try[j]
+                    for i in range(4):
+                        for k in range(4):
+                            F[a, j, i, k] = F2[j, i, k]
+                for k in range(m):
+                    for i in range(3):
+                        p[a, k, i] = p2[k, i]
+                for u in range(n3):
+                    r[a, u] = r2[u]
                 E[a], gap[a] = E2, gap2
             moved[a] = accept
             stop = stop or end[a] != 0 or gap[a] <= tol2

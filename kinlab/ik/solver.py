@@ -30,7 +30,7 @@ With numba installed (the ``fast`` extra), the iterations run compiled (:mod:`ki
 the same steps, summed in loop order), whole attempts per call when no callback or ``max_time``
 needs to look between iterations: a solve is then six to seven times faster (see
 benchmarks/bench_ik.py), most of what is left being the set-up around the search.  They are
-compiled on first use and cached on disk (about 10 s of CPU, once per machine).
+compiled on first use and cached on disk (about 6 s of CPU, once per machine).
 ``KINLAB_NO_NUMBA=1`` in the environment, read by each solve, keeps to numpy, whose answers agree
 to rounding.
 """
