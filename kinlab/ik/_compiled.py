@@ -3,11 +3,12 @@
 :func:`iterate` runs the solver's iteration (``solver._iterate``: the frames of the chain, its
 Jacobian, the damped step inside the joint limits, the trial point and the damping's update) on
 every row, as many times in a row as nothing happens that the solver's loop must see: it returns
-after the first iteration in which a row reaches its targets or ends.  The arithmetic is the numpy
-path's, the same operations row by row, but summed in loop order (results agree to rounding, not
+after the first iteration in which a row reaches its targets or ends.  :func:`evaluate` is
+``solver._evaluate`` (the start points).  The arithmetic is the numpy path's, the same operations
+row by row, but summed in loop order and with fused multiply-adds (results agree to rounding, not
 to the bit); every row takes the same arithmetic alone and in a batch.  The solver's numpy
 iteration spends most of its time in the per-call overhead of ~100 numpy calls on one-row arrays;
-here one call runs whole attempts.
+here one call runs whole attempts, with its scratch arrays allocated once per call.
 
 Compiled on first use and cached on disk (``cache=True``: next to this file when that directory is
 writable, else numba's user cache directory), as ``kinlab._kernels`` is.
