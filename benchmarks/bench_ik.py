@@ -6,6 +6,7 @@ and 11), so the figures are not fitted to them."""
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -70,9 +71,21 @@ def pgd(skel: kl.Skeleton, method: str, max_iters: int):
     return solve
 
 
-def kinlab_solve(skel: kl.Skeleton):
+def kinlab_solve(skel: kl.Skeleton, numpy: bool = False):
+    """solve_ik, cold from the rest pose; ``numpy``: on its numpy iteration (``KINLAB_NO_NUMBA=1``,
+    which each solve reads), the baseline of the compiled one in the same run."""
+
     def solve(x):
-        r = kl.solve_ik(skel, x[None], [N_BONES - 1])  # a cold solve from the rest pose
+        before = os.environ.get("KINLAB_NO_NUMBA")
+        if numpy:
+            os.environ["KINLAB_NO_NUMBA"] = "1"
+        try:
+            r = kl.solve_ik(skel, x[None], [N_BONES - 1])
+        finally:
+            if before is None:
+                os.environ.pop("KINLAB_NO_NUMBA", None)
+            else:
+                os.environ["KINLAB_NO_NUMBA"] = before
         return r.angles, r.iterations
 
     return solve
@@ -154,6 +167,7 @@ def run_chain(quick: bool) -> Section:
         f"textbook PGD, FD Jacobian ({pgd_iters} iterations max)": lambda: pgd(skel, "fd", pgd_iters),
         f"textbook PGD, analytic Jacobian ({pgd_iters} iterations max)": lambda: pgd(skel, "analytic", pgd_iters),
         "kinlab solve_ik": lambda: kinlab_solve(skel),
+        "kinlab solve_ik, numpy iteration (KINLAB_NO_NUMBA=1)": lambda: kinlab_solve(skel, numpy=True),
         "scipy least_squares(trf, bounds), analytic jac": lambda: scipy_solve(skel),
         "ikpy inverse_kinematics": lambda: ikpy_solve(skel),
         "roboticstoolbox ETS.ik_LM (position mask)": lambda: rtb_solve(skel),
