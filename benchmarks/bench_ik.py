@@ -6,6 +6,7 @@ and 11), so the figures are not fitted to them."""
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -70,9 +71,21 @@ def pgd(skel: kl.Skeleton, method: str, max_iters: int):
     return solve
 
 
-def kinlab_solve(skel: kl.Skeleton):
+def kinlab_solve(skel: kl.Skeleton, numpy: bool = False):
+    """solve_ik, cold from the rest pose; ``numpy``: on its numpy iteration (``KINLAB_NO_NUMBA=1``,
+    which each solve reads), the baseline of the compiled one in the same run."""
+
     def solve(x):
-        r = kl.solve_ik(skel, x[None], [N_BONES - 1])  # a cold solve from the rest pose
+        before = os.environ.get("KINLAB_NO_NUMBA")
+        if numpy:
+            os.environ["KINLAB_NO_NUMBA"] = "1"
+        try:
+            r = kl.solve_ik(skel, x[None], [N_BONES - 1])
+        finally:
+            if before is None:
+                os.environ.pop("KINLAB_NO_NUMBA", None)
+            else:
+                os.environ["KINLAB_NO_NUMBA"] = before
         return r.angles, r.iterations
 
     return solve
@@ -154,6 +167,7 @@ def run_chain(quick: bool) -> Section:
         f"textbook PGD, FD Jacobian ({pgd_iters} iterations max)": lambda: pgd(skel, "fd", pgd_iters),
         f"textbook PGD, analytic Jacobian ({pgd_iters} iterations max)": lambda: pgd(skel, "analytic", pgd_iters),
         "kinlab solve_ik": lambda: kinlab_solve(skel),
+        "kinlab solve_ik, numpy iteration (KINLAB_NO_NUMBA=1)": lambda: kinlab_solve(skel, numpy=True),
         "scipy least_squares(trf, bounds), analytic jac": lambda: scipy_solve(skel),
         "ikpy inverse_kinematics": lambda: ikpy_solve(skel),
         "roboticstoolbox ETS.ik_LM (position mask)": lambda: rtb_solve(skel),
@@ -165,6 +179,7 @@ def run_chain(quick: bool) -> Section:
         except ImportError as exc:
             notes.append(f"{name}: not installed ({exc.name})")
             continue
+        solve(X[0])  # untimed: the first call loads what each solver loads lazily (kinlab: its compiled kernel)
         ok, its, ts = [], [], []
         for x in X:
             t0 = now()
@@ -180,6 +195,7 @@ def run_chain(quick: bool) -> Section:
         )
     B = 200 if quick else 1000
     XB = targets(skel, B, seed=SEED + 1)
+    kl.solve_ik_batch(skel, XB[:2, None], [N_BONES - 1])  # untimed, as above
     t0 = now()
     rb = kl.solve_ik_batch(skel, XB[:, None], [N_BONES - 1])
     tb = now() - t0
@@ -198,8 +214,9 @@ def run_chain(quick: bool) -> Section:
         f"limits (seed {SEED}); every solver starts from rest. Success = tip within {TOL:g} of the target (chain "
         "length 1) and the angles inside the limits, judged by kinlab's FK of the returned angles. Iterations: PGD "
         "steps, LM iterations (kinlab, restarts included), function evaluations (scipy), LM iterations over all "
-        "searches (roboticstoolbox); ikpy does not report them. Each target is solved once; times are per target."
-        + (" " + "; ".join(notes) + "." if notes else "")
+        "searches (roboticstoolbox); ikpy does not report them. Each target is solved once, after one untimed "
+        "solve per method (which loads what the method loads lazily: kinlab its compiled kernel); times are per "
+        "target." + (" " + "; ".join(notes) + "." if notes else "")
     )
     sec.body.append(table(["method", "success", "median iterations", "median time", "p95 time"], rows))
     k = stats.get("kinlab solve_ik")
@@ -316,6 +333,7 @@ def run_trees(quick: bool) -> Section:
         for name, make in names.items():
             solve, st = make(skel, bones), stats[name]
             kinlab = name.startswith("kinlab")
+            solve(None, goals[0])  # untimed, as in the chain's table
             times, its, ok = [], [], []
             for x in goals[: n_targets if kinlab else n_scipy]:  # cold: from the rest pose (scipy is slow)
                 t0 = now()
@@ -397,19 +415,18 @@ def _reached(skel: kl.Skeleton, bones: np.ndarray, a: np.ndarray, x: np.ndarray,
     return inside and miss <= 1e-6 * max(size, 1.0)  # solve_ik's default tol is 1e-6 units
 
 
-# --- where the time of one cold chain solve goes ------------------------------------------------
-
-PROFILED = ["build", "_evaluate", "frames", "jacobian", "_box_step", "solve", "_adapt", "_levenberg_marquardt"]
+# --- where the time goes, and how the searches run (python benchmarks/bench_ik.py) --------------
 
 
-def profile(count: int = 100) -> None:
-    """cProfile of ``count`` cold chain solves: each step's share of the time (with what it calls)."""
+def profile(count: int = 100, top: int = 12) -> None:
+    """cProfile of ``count`` cold chain solves: the functions that take the most time (with what they
+    call), as shares of the whole; kinlab's compiled iteration unless ``KINLAB_NO_NUMBA=1``."""
     import cProfile
     import pstats
 
     skel = chain()
     X = targets(skel, count)
-    kl.solve_ik(skel, X[0][None], [N_BONES - 1])  # warm the caches (the chain's prepared structure)
+    kl.solve_ik(skel, X[0][None], [N_BONES - 1])  # warm the caches (the chain's prepared structure, the kernel)
     iterations = sum(kl.solve_ik(skel, x[None], [N_BONES - 1]).iterations for x in X)
     prof = cProfile.Profile()
     prof.enable()
@@ -417,15 +434,52 @@ def profile(count: int = 100) -> None:
         kl.solve_ik(skel, x[None], [N_BONES - 1])
     prof.disable()
     stats = pstats.Stats(prof)
-    share = {}
-    for (_, _, name), (_, calls, _, cumulative, _) in stats.stats.items():
-        if name in PROFILED:  # (np.linalg.solve is the only "solve" that runs here)
-            share[name] = (share.get(name, (0, 0.0))[0] + calls, share.get(name, (0, 0.0))[1] + cumulative)
-    print(f"{count} cold solves of the {N_BONES}-bone chain, {iterations} LM iterations in all")
-    for name in PROFILED:
-        calls, cumulative = share.get(name, (0, 0.0))
-        print(f"{name:22s} {100 * cumulative / stats.total_tt:5.1f}% of the time, {calls} calls")
+    print(f"{count} cold solves of the {N_BONES}-bone chain, {iterations} LM iterations in all; by cumulative time:")
+    rows = sorted(stats.stats.items(), key=lambda item: -item[1][3])
+    for (path, line, name), (_, calls, tottime, cumulative, _) in rows[1 : top + 1]:
+        where = f"{path.rsplit('/', 1)[-1]}:{line} {name}" if line else name
+        share, own = 100 * cumulative / stats.total_tt, 100 * tottime / stats.total_tt
+        print(f"  {share:5.1f}%  (own {own:4.1f}%)  {calls:6d} calls  {where}")
+
+
+def searches(count: int = 40) -> None:
+    """How the cold five-effector solves run (trees and demo character, seed ``SEED``): per solve, the
+    LM runs (the first attempt, then rounds of restarts and a polish) and the iterations of each."""
+    from kinlab.ik import solver
+
+    runs: list[int] = []
+    plain = solver._levenberg_marquardt
+
+    def counted(prob, run, rows, best, report):  # the iterations of each run, from the problem's count
+        before = best.its.copy()
+        plain(prob, run, rows, best, report)
+        runs.append(int((best.its - before).max()))
+
+    per_solve = []
+    solver._levenberg_marquardt = counted
+    try:
+        for _, skel, bones in tree_rigs(10):
+            if len(bones) != 5:
+                continue
+            poses = feasible_poses(skel, count, seed=SEED)
+            for x in kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses)):
+                runs.clear()
+                kl.solve_ik(skel, x, bones)
+                per_solve.append(list(runs))
+    finally:
+        solver._levenberg_marquardt = plain
+    n_runs = np.array([len(r) for r in per_solve])
+    first = np.array([r[0] for r in per_solve])
+    later = np.array([i for r in per_solve for i in r[1:]])
+    print(f"{len(per_solve)} cold five-effector solves: LM runs per solve (1 = the first attempt alone):")
+    for k in range(1, n_runs.max() + 1):
+        if (n_runs == k).any():
+            print(f"  {k} run(s): {100 * np.mean(n_runs == k):5.1f}% of the solves")
+    print(f"  iterations of the first attempt: median {np.median(first):.0f}, p95 {np.percentile(first, 95):.0f}")
+    if later.size:
+        print(f"  iterations of each later run: median {np.median(later):.0f}, p95 {np.percentile(later, 95):.0f}")
 
 
 if __name__ == "__main__":
     profile()
+    searches()
