@@ -1,12 +1,15 @@
 """solve_ik on character-like trees with five effectors and joint limits: reach, warm starts,
-the time budget, and the closest feasible pose when the targets are out of reach."""
+the time budget, the closest feasible pose when the targets are out of reach, and the compiled
+iteration against numpy's."""
 
 import time
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import Bounds, least_squares, minimize
-from strategies import limbed_tree, limbed_trees
+from strategies import limbed_tree, limbed_trees, posed_tree
 
 import kinlab as kl
 
@@ -204,3 +207,88 @@ def test_a_dragged_hand_moves_the_pose_smoothly():
         pose = res.angles
     assert reached >= 10  # the drag did start within reach
     assert res.residual[1] > 0.1  # the drag did end out of reach
+
+
+def test_the_compiled_and_the_numpy_iteration_agree(monkeypatch):
+    # The same search in two arithmetics (sums in another order): the same stops, the same poses to
+    # rounding, on reachable targets (cold, with restarts) and along a drag (warm), for the chain,
+    # the demo rigs and the course-like limbed trees.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    problems = []
+    for name in ("character", "robot-arm", "finger"):
+        rig = kl.demo_rig(name)
+        problems.append((rig.skeleton, np.array(rig.ik_bones)))
+    joints = np.column_stack([np.linspace(0, 1, 11), np.zeros((11, 2))])  # a 10-bone chain, bends ±60°
+    hi = np.tile([180.0, 60.0, 180.0], (10, 1))
+    problems.append((kl.Skeleton.from_joints(joints, xzx_min=-hi, xzx_max=hi), np.array([9])))
+    problems += [limbed_tree(np.random.default_rng(seed), 18) for seed in (3, 4)]
+    rng = np.random.default_rng(12)
+    for skel, bones in problems:
+        lo, hi = np.maximum(skel.xzx_min, -90), np.minimum(skel.xzx_max, 90)
+        poses = rng.uniform(lo, hi, (6, *lo.shape))
+        targets = kl.tips(skel, bones, T=kl.forward_kinematics(skel, poses))
+        nearby = kl.tips(skel, bones, T=kl.forward_kinematics(skel, 0.95 * poses[:-1] + 0.05 * poses[1:]))
+        answers = {}
+        for flag in ("0", "1"):
+            monkeypatch.setenv("KINLAB_NO_NUMBA", flag)
+            cold = [kl.solve_ik(skel, x, bones) for x in targets]
+            warm = [kl.solve_ik(skel, x, bones, a0=a0) for x, a0 in zip(nearby, poses, strict=False)]
+            answers[flag] = cold + warm
+        for compiled, plain in zip(answers["0"], answers["1"], strict=True):
+            assert compiled.reason == plain.reason == "reached"
+            assert compiled.residual.max() <= 1e-6 and plain.residual.max() <= 1e-6
+            np.testing.assert_allclose(compiled.angles, plain.angles, atol=1e-6)
+
+
+@settings(max_examples=30, deadline=None)
+@given(posed_tree(max_bones=8), st.integers(0, 2**16), st.booleans())
+def test_the_compiled_frames_and_jacobian_match_fk_and_finite_differences(skel, seed, directions):
+    # The kernels' own pieces, checked independently: the items by kinlab's FK of the pose, the
+    # Jacobian of the weighted residuals by central differences of the kernels' evaluation.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    from kinlab.ik import _compiled, solver
+
+    rng = np.random.default_rng(seed)
+    bones = rng.choice(skel.n_bones, size=rng.integers(1, min(3, skel.n_bones) + 1), replace=False)
+    targets = kl.tips(skel, bones) + rng.normal(size=(bones.size, 3))
+    orientations = rng.normal(size=(bones.size, 3)) if directions else None
+    prob = solver._Problem.build(
+        skel, targets, bones, weights=rng.uniform(0.5, 2.0, bones.size), orientations=orientations,
+        orientation_weights=1.0, a0=None, batched=False,
+    )  # fmt: skip
+    chain, (nf, m) = solver._kernel_chain(prob), (prob.lo.size, prob.chain.item_q.size)
+
+    def evaluate(x):
+        A = len(x)
+        F, p, r, E, gap = np.empty((A, nf, 4, 4)), np.empty((A, m, 3)), np.empty((A, 3 * m)), np.empty(A), np.empty(A)
+        _compiled.evaluate(*chain, prob.target[[0] * len(x)], prob.x0[[0] * len(x)], x, F, p, r, E, gap, 0.0)
+        return F, p, r, E
+
+    x = np.clip(prob.x0 + rng.normal(scale=0.3, size=prob.x0.shape), prob.lo, prob.hi)
+    F, p, r, E = evaluate(x)
+    pose = skel.at(prob.pose(x)[0])
+    np.testing.assert_allclose(p[0, : bones.size], kl.tips(pose, bones), atol=1e-10)
+    np.testing.assert_allclose(E, [np.sum(r**2)], rtol=1e-12)
+    if directions:  # the posed x-axes of the effectors' frames
+        axes = (kl.forward_kinematics(pose)[bones] @ skel.rest_T[bones])[:, :3, 0]
+        np.testing.assert_allclose(p[0, bones.size :], axes, atol=1e-10)
+    Jt = np.empty((nf, 3 * m))
+    _compiled._jacobian(F[0], p[0], chain[1], chain[6], chain[7], Jt)
+    h = 1e-6
+    fd = (evaluate(x + h * np.eye(nf))[2] - evaluate(x - h * np.eye(nf))[2]) / (2 * h)
+    np.testing.assert_allclose(Jt, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_compiled_batches_of_any_size_equal_one_by_one(monkeypatch):
+    # Eight out-of-reach problems run their restarts in rounds of 64 rows, past the numpy frames'
+    # switch to level-by-level products (Chain.BATCH_LEVELS): the compiled rows still agree to the bit.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    rig = kl.demo_rig("character")
+    targets, _ = reachable(rig.skeleton, rig.ik_bones, 8, seed=13)
+    targets += 3.0
+    batch = kl.solve_ik_batch(rig, targets)
+    for i, x in enumerate(targets):
+        one = kl.solve_ik(rig, x)
+        np.testing.assert_array_equal(batch.angles[i], one.angles)
+        assert batch.reason[i] == one.reason and batch.iterations[i] == one.iterations

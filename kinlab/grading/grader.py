@@ -25,7 +25,7 @@ import kinlab
 
 from .. import __version__
 from ..errors import KinlabError
-from . import audit
+from . import audit, pictures
 from .compare import describe_call, judge
 from .messages import say
 from .protocol import IMPORTED, MISSING, CaseOutcome, Job, case_file
@@ -151,20 +151,8 @@ def grade_submission(
     """
     t_start = time.monotonic()
     hidden = hidden and assignment.hidden_loaded
-    for hid in (False, True) if hidden else (False,):
-        stale = stale_cases(assignment, hid)
-        if stale:
-            folder = "hidden" if hid else "public"
-            raise GraderError(
-                f"the stored {folder} cases are out of date with {assignment.root / 'assignment.toml'} "
-                f"({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''}); "
-                f"run `kinlab assignment build {assignment.root}` (and remake the Gradescope bundle)"
-            )
-    data = [load_cases(assignment, False)]
-    if hidden and any(c.hidden for f in assignment.functions.values() for c in f.cases):
-        data.append(load_cases(assignment, True))
-    inputs = {k: v for d in data for k, v in d[0].items()}
-    expected = {k: v for d in data for k, v in d[1].items()}
+    _refuse_stale(assignment, hidden)
+    inputs, expected = _case_arrays(assignment, hidden)
     functions = [f for f in assignment.functions.values() if only is None or f.name in only]
     header: list[str] = [f"{assignment.title}: kinlab {__version__} autograder"]
     graded = {f.name: [c for c in f.cases if hidden or not c.hidden] for f in functions}
@@ -174,8 +162,55 @@ def grade_submission(
         header.append(say("unreadable", reason=exc))
         return _results(assignment, graded, {}, header, t_start, None)
     header.append(say("submission", name=submission.path.name, sha=submission.sha256[:12]))
+    outcomes, import_errors, notes = _grade_functions(submission, assignment, functions, graded, inputs, expected, log)
+    if import_errors:
+        header.append(say("top_level_errors"))
+        header += [_indent(e) for e in import_errors]
+    results = _results(assignment, graded, outcomes, header, t_start, submission)
+    results["extra_data"]["instructor_notes"] = notes
+    return results
+
+
+def _refuse_stale(assignment: Assignment, hidden: bool) -> None:
+    """A GraderError when the stored cases were built from another assignment.toml or solution."""
+    for hid in (False, True) if hidden else (False,):
+        stale = stale_cases(assignment, hid)
+        if stale:
+            folder = "hidden" if hid else "public"
+            raise GraderError(
+                f"the stored {folder} cases are out of date with {assignment.root / 'assignment.toml'} "
+                f"({', '.join(stale[:3])}{' ...' if len(stale) > 3 else ''}); "
+                f"run `kinlab assignment build {assignment.root}` (and remake the Gradescope bundle)"
+            )
+
+
+def _case_arrays(assignment: Assignment, hidden: bool) -> tuple[dict, dict]:
+    """Every graded case's inputs and reference outputs, by case key (the hidden ones with ``hidden``)."""
+    data = [load_cases(assignment, False)]
+    if hidden and any(c.hidden for f in assignment.functions.values() for c in f.cases):
+        data.append(load_cases(assignment, True))
+    return {k: v for d in data for k, v in d[0].items()}, {k: v for d in data for k, v in d[1].items()}
+
+
+def _limits(spec: FunctionSpec, assignment: Assignment) -> Limits:
+    """The sandbox's limits for one function: CPU seconds per case, wall clock only a generous guard."""
+    return Limits(
+        wall=max(3 * spec.time_limit, spec.time_limit + 10), import_wall=assignment.import_time_limit,
+        cpu=spec.time_limit, memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
+    )  # fmt: skip
+
+
+def _grade_functions(submission, assignment, functions, graded, inputs, expected, log) -> tuple[dict, list, list]:
+    """Run the functions' cases in the sandbox: (outcomes by function, top-level errors, instructor notes).
+
+    One student process runs the top-level code once, then every function.  Where it dies in one
+    function (a crash, a kill), that function's unfinished cases fail with the reason, and the
+    functions after it run in a fresh process; a top-level statement stopped at its limit is then
+    not run again (only what came before it).
+    """
     outcomes: dict[str, list[dict]] = {}
     notes: list[str] = []  # for the instructor (console, batch log, extra_data), never in students' output
+    import_errors: list[str] = []
     with Sandbox() as sandbox:
         note, problems = sandbox.protection_report(assignment.protected_paths)
         if problems:
@@ -183,42 +218,28 @@ def grade_submission(
             where = ", ".join(map(str, assignment.protected_paths))
             note += f" (made {len(changed)} files and folders under {where} root-only first)"
         notes.append(note)
-        import_failure: ChildResult | None = None
-        chunks = submission.chunks
-        import_errors: list[str] = []
-        for spec in functions:
-            cases = graded[spec.name]
-            if import_failure is None:
-                if log:
-                    log(f"  {spec.name} ...")
-                limits = Limits(
-                    wall=max(3 * spec.time_limit, spec.time_limit + 10), import_wall=assignment.import_time_limit,
-                    cpu=spec.time_limit,  # per case: CPU seconds are the limit, wall clock a generous guard
-                    memory_mb=assignment.memory_limit_mb, output_kb=assignment.output_limit_kb,
-                )  # fmt: skip
-                child = sandbox.run(sandbox_job(spec, assignment, cases), {c.key: inputs[c.key] for c in cases},
-                                    chunks, limits)  # fmt: skip
-                stopped_at = child.files.get(IMPORTED, {}).get("stopped_at")
-                if stopped_at is not None:  # the next functions run only what came before it: no second wait
-                    chunks = chunks[:stopped_at]
-                if child.phase == "import":
-                    import_failure = child
-                elif not import_errors and IMPORTED in child.files:
-                    import_errors = list(child.files[IMPORTED].get("errors", []))[:5]
-            else:
-                child = import_failure
-            outcomes[spec.name] = _outcomes(spec, cases, child, inputs, expected, assignment, import_errors)
-            audit.add_likely_causes(assignment, spec, cases, child, outcomes[spec.name])
+        chunks, pending = submission.chunks, list(functions)
+        while pending:
+            if log:
+                log(f"  {', '.join(spec.name for spec in pending)} ...")
+            jobs = [sandbox_job(spec, assignment, graded[spec.name]) for spec in pending]
+            cases = {c.key: inputs[c.key] for spec in pending for c in graded[spec.name]}
+            children = sandbox.run_many(jobs, cases, chunks, [_limits(spec, assignment) for spec in pending])
+            stopped_at = children[0].files.get(IMPORTED, {}).get("stopped_at")
+            if stopped_at is not None:  # a fresh process runs only what came before it: no second wait
+                chunks = chunks[:stopped_at]
+            if not import_errors and children[0].phase != "import" and IMPORTED in children[0].files:
+                import_errors = list(children[0].files[IMPORTED].get("errors", []))[:5]
+            for spec, child in zip(pending, children, strict=False):
+                cases_of = graded[spec.name]
+                outcomes[spec.name] = _outcomes(spec, cases_of, child, inputs, expected, assignment, import_errors)
+                audit.add_likely_causes(assignment, spec, cases_of, child, outcomes[spec.name])
+            pending = pending[len(children) :]
         import_note = sandbox.import_note()  # after the first run: it knows the submission's imports
         if import_note:
             notes.append(import_note)
         _note_once(sandbox.closed_note())
-    if import_errors:
-        header.append(say("top_level_errors"))
-        header += [_indent(e) for e in import_errors]
-    results = _results(assignment, graded, outcomes, header, t_start, submission)
-    results["extra_data"]["instructor_notes"] = notes
-    return results
+    return outcomes, import_errors, notes
 
 
 _SAID: set[str] = set()  # instructor notes already given by this process (a batch says each once)
@@ -258,6 +279,10 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
     for i, case in enumerate(cases):
         status = statuses[i]
         passed, verdict = _verdict(spec, case, i, child, inputs, expected, forbidden, assignment.memory_limit_mb)
+        panels = None  # drawn later, under the submission's cap; a hidden case's picture would show its reference
+        if not passed and not forbidden and _visibility(assignment, case) == "visible" and pictures.available():
+            panels = pictures.case_panels(spec, inputs[case.key], child.files.get(case_file(i, "npz"), {}),
+                                          expected[case.key])  # fmt: skip
         lines = [describe_call(spec, case, inputs[case.key]), verdict]
         if status is not None and status.called and not forbidden:  # it really called kinlab's callees
             called = [c for c in spec.calls if c in status.called]
@@ -265,8 +290,13 @@ def _outcomes(spec: FunctionSpec, cases: list[Case], child: ChildResult, inputs,
         if i == 0 and child.output.strip():
             head = say("output_cut", function=spec.name, kb=assignment.output_limit_kb) if child.output_cut else None
             lines.append(f"{head or say('output', function=spec.name)}\n{_indent(child.output.rstrip())}")
-        results.append({"case": case, "passed": passed, "output": "\n".join(lines)})
+        results.append({"case": case, "passed": passed, "output": "\n".join(lines), "panels": panels})
     return results
+
+
+def _visibility(assignment: Assignment, case: Case) -> str:
+    """The Gradescope visibility of a case's test."""
+    return assignment.hidden_visibility if case.hidden else "visible"
 
 
 def _verdict(spec, case, i, child, inputs, expected, forbidden, memory_mb) -> tuple[bool, str]:
@@ -331,10 +361,13 @@ def _cascade_line(spec, case, i, child, inputs, expected, called) -> str:
 
 def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[str, Any]:
     """Gradescope's results dict.  ``output`` (which students see at once) counts only the cases
-    they can see now: while hidden cases are not visible, their results are left out of it."""
+    they can see now: while hidden cases are not visible, their results are left out of it.
+    A case with panels (a failing visible case, see :mod:`.pictures`) gets its picture, up to
+    :data:`~.pictures.MAX_PICTURES` per submission: its test's ``output_format`` is "html"."""
     points = case_points(assignment)
     hide = assignment.hidden_visibility != "visible"
     tests, per_function, shown = [], {}, {}
+    drawn = 0
     for name, cases in graded.items():
         results = outcomes.get(name) or [{"case": c, "passed": False, "output": say("not_graded")} for c in cases]
         got = seen = seen_max = 0.0
@@ -345,14 +378,17 @@ def _results(assignment, graded, outcomes, header, t_start, submission) -> dict[
             got += score
             if not (case.hidden and hide):
                 seen, seen_max = seen + score, seen_max + each
+            png = pictures.render(o["panels"]) if o.get("panels") and drawn < pictures.MAX_PICTURES else None
+            drawn += png is not None
             tests.append(
                 {
                     "name": f"{name}: {case.name}" + (" (hidden)" if case.hidden else ""),
                     "score": score,
                     "max_score": each,
                     "status": "passed" if o["passed"] else "failed",
-                    "output": o["output"],
-                    "visibility": assignment.hidden_visibility if case.hidden else "visible",
+                    "output": o["output"] if png is None else pictures.html_feedback(o["output"], png, name),
+                    "output_format": "text" if png is None else "html",
+                    "visibility": _visibility(assignment, case),
                     "extra_data": {"function": name, "case": case.key, "hidden": case.hidden},
                 }
             )

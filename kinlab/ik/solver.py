@@ -11,11 +11,11 @@ its start angle.
 
 Each iteration takes the damped Gauss–Newton step inside the joint limits: joints at a limit and
 pushed outwards are held, a joint the step would carry past its limit stops there and the others
-are solved again (an active set; clamping the free step instead bends it away from the descent
-direction and stalls against the limits).  A step is kept when E drops; the damping then shrinks
-by how well the linear model predicted the drop, capped by E where the model was exact (so that
-close to a solution the steps are Gauss–Newton's, converging quadratically) and by a multiple of
-‖r‖ otherwise; after a rejected step it grows, ever faster.
+are solved again without it (an active set; clamping the free step instead bends it away from the
+descent direction and stalls against the limits).  A step is kept when E drops; the damping then
+shrinks by how well the linear model predicted the drop, capped by E where the model was exact (so
+that close to a solution the steps are Gauss–Newton's, converging quadratically) and by a multiple
+of ‖r‖ otherwise; after a rejected step it grows, ever faster.
 
 A cold solve (no ``a0``: from the skeleton's pose) starts its joints that sit exactly at a limit a
 little inside it (a straight limb at its limit is a singular pose, from which the first step often
@@ -25,11 +25,22 @@ the best pose so far, half spread over the limits; the best pose of a problem wh
 gave up is then polished to convergence.  A warm solve (``a0`` given: dragging) runs one attempt
 from ``a0`` with a weak posture term, so that the pose follows the targets without jumps.
 :func:`solve_ik_batch` runs the same on many problems at once, vectorised over the batch.
+
+With numba installed (the ``fast`` extra), the iterations run compiled (:mod:`kinlab.ik._compiled`:
+the same steps, summed in loop order), whole attempts per call when no callback or ``max_time``
+needs to look between iterations: a solve is then six to seven times faster (see
+benchmarks/bench_ik.py), most of what is left being the set-up around the search.  They are
+compiled on first use and cached on disk (about 6 s of CPU, once per machine).
+``KINLAB_NO_NUMBA=1`` in the environment, read by each solve, keeps to numpy, whose answers agree
+to rounding.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 import time
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 
@@ -203,9 +214,10 @@ def solve_ik_batch(
     returns       :class:`IKResult` with a leading B axis on every field (``reason`` a (B,) str array)
     Other arguments as :func:`solve_ik`; problem ``i`` gets the answer of
     ``solve_ik(skeleton, targets[i], ...)``: every row of the search takes the same arithmetic
-    alone and in a batch, so the two agree to the bit while a round runs fewer than 48 rows (6
-    problems' restarts); larger rounds compose the frames level by level, the same products
-    associated otherwise (a few ulps, which a search that ends on ``max_iters`` can amplify).
+    alone and in a batch, so the two agree to the bit: always with the compiled iterations, and
+    with numpy's while a round runs fewer than 48 rows (6 problems' restarts); larger rounds then
+    compose the frames level by level, the same products associated otherwise (a few ulps, which a
+    search that ends on ``max_iters`` can amplify).
     """
     prob = _Problem.build(
         skeleton, targets, bones, weights=weights, orientations=orientations,
@@ -216,6 +228,41 @@ def solve_ik_batch(
 
 # ----------------------------------------------------------------------------------------------
 # The problem: validated inputs, laid out for the solver
+
+
+def _compiled():
+    """The compiled iteration (module ``kinlab.ik._compiled``), or None without numba or with
+    ``KINLAB_NO_NUMBA`` set (read for each solve)."""
+    if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
+        return None
+    return _load_compiled()
+
+
+@functools.cache
+def _load_compiled():
+    try:
+        from . import _compiled as kernel
+    except ImportError:  # numba is not installed (or does not support this numpy)
+        return None
+    return kernel
+
+
+_KERNEL_CHAINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Chain -> its arrays, see below
+
+
+def _kernel_chain(prob: _Problem) -> tuple:
+    """The chain and limits of ``prob`` as the compiled kernels read them (their leading arguments),
+    prepared once per chain (the skeleton's engine keeps its recent chains)."""
+    chain = prob.chain
+    arrays = _KERNEL_CHAINS.get(chain)
+    if arrays is None:
+        tree = chain.tree
+        arrays = _KERNEL_CHAINS[chain] = (
+            tree.parent.astype(np.int64), np.where(tree.z_axis, 2, 0).astype(np.int64), tree.A0, tree.A1, tree.A2,
+            chain.item_q.astype(np.int64), np.ascontiguousarray(chain.local[..., 0]),
+            np.ascontiguousarray(chain.mask[..., 0]), prob.sqrt_w, prob.sqrt_w > 0, prob.lo, prob.hi, prob.dual,
+        )  # fmt: skip
+    return arrays
 
 
 def _nonneg(w: np.ndarray, name: str) -> None:
@@ -354,6 +401,9 @@ class _Problem:
         self.eye = np.eye(min(3 * items.bone.size, self.cols.size))
         on_chain = st.below[bones].any(axis=0)  # bones whose length can carry an effector
         self.reach = float(skeleton.length[on_chain].sum())
+        self.kernel = _compiled()
+        if self.kernel is not None:
+            self.kernel_chain = _kernel_chain(self)
 
     @classmethod
     def build(cls, skeleton, targets, bones, *, weights, orientations, orientation_weights, a0, batched) -> _Problem:
@@ -535,6 +585,12 @@ _POINT_FIELDS = tuple(f.name for f in fields(_Point))  # (looked up once: fields
 
 def _evaluate(prob: _Problem, run: _Settings, x: np.ndarray, target: np.ndarray, ref: np.ndarray) -> _Point:
     """The rows' point at unknowns ``x`` (A, nf), for targets (A, m, 3) and posture poses ``ref`` (A, nf)."""
+    if prob.kernel is not None:
+        A, m = x.shape[0], prob.chain.item_q.size
+        F, p, r = np.empty((A, x.shape[1], 4, 4)), np.empty((A, m, 3)), np.empty((A, 3 * m))
+        E, gap = np.empty(A), np.empty(A)
+        prob.kernel.evaluate(*prob.kernel_chain, target, ref, x, F, p, r, E, gap, run.lam)
+        return _Point(x, F, p, r, E, gap)
     chain = prob.chain
     F = chain.frames(x)
     p = chain.points(F)
@@ -572,7 +628,7 @@ class _Rows:
     def start(cls, prob: _Problem, run: _Settings, owner: np.ndarray, x: np.ndarray, alone: bool = True) -> _Rows:
         """Rows of ``owner`` (A,) problems starting at ``x`` (A, nf); ``alone``: no two rows share a problem."""
         target, ref = prob.target[owner], prob.x0[owner]
-        at = _evaluate(prob, run, x, target, ref)
+        at = _evaluate(prob, run, np.array(x, dtype=float, order="C"), target, ref)  # its own x: moved in place
         A = owner.size
         return cls(
             owner=owner,
@@ -653,9 +709,11 @@ def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Bes
             why = _MAX_ITERS if it == run.max_iters else _MAX_TIME if late else _STATIONARY
             best.fold(rows, np.ones(rows.owner.size, dtype=bool), why)
             break
-        it += 1
+        # Without a callback or a clock to look at between iterations, the compiled iteration runs
+        # on until a row reaches or ends (what the top of this loop looks for).
+        steps, end = _step(prob, run, rows, 1 if report is not None or clock else run.max_iters - it)
+        it += steps
         last[rows.owner] = it
-        end = _iterate(prob, run, rows)
         if report is not None:
             now = best.x.copy(), best.E.copy()
             now[0][rows.owner], now[1][rows.owner] = rows.at.x, rows.at.E
@@ -669,6 +727,21 @@ def _levenberg_marquardt(prob: _Problem, run: _Settings, rows: _Rows, best: _Bes
                 if not rows.owner.size:
                     break
     best.its += last
+
+
+def _step(prob: _Problem, run: _Settings, rows: _Rows, steps: int) -> tuple[int, np.ndarray | None]:
+    """LM iterations on every row: one (numpy, :func:`_iterate`), or compiled, up to ``steps``, until a
+    row reaches its targets or ends.  Returns the iterations run and the rows' end codes of the
+    last (see :func:`_iterate`)."""
+    if prob.kernel is None:
+        return 1, _iterate(prob, run, rows)
+    at, end = rows.at, np.zeros(rows.owner.size, dtype=np.int64)
+    patience = -1.0 if run.patience is None else float(run.patience)
+    done = prob.kernel.iterate(
+        *prob.kernel_chain, rows.target, rows.ref, at.x, at.F, at.p, at.r, at.E, at.gap,
+        rows.mu, rows.nu, rows.scale, rows.slow, rows.Jt, rows.moved, end, run.lam, run.tol2, patience, steps,
+    )  # fmt: skip
+    return done, end if end.any() else None
 
 
 def _iterate(prob: _Problem, run: _Settings, rows: _Rows) -> np.ndarray | None:
@@ -733,8 +806,11 @@ def _box_step(prob: _Problem, run: _Settings, rows: _Rows, g: np.ndarray) -> np.
     """The damped Gauss-Newton step inside the limits (A, nf), radians.
 
     Joints at a limit and pushed outwards are held; a joint the step would carry past a limit
-    stops at it and the others are solved again with that move given, a few passes (an active set
-    for the step's model).  A step that would turn a joint more than ``_MAX_TURN`` is scaled down.
+    stops at it and the others are solved again without it, a few passes (an active set for the
+    step's model).  The others' step leaves out the residual change of the stopped joints' moves:
+    feeding it in (the exact model on that face) reached fewer five-effector targets (98.8% against
+    100% of 330 on the benchmark's rigs, seed 6).  A step that would turn a joint more than
+    ``_MAX_TURN`` is scaled down.
     """
     x, lo, hi = rows.at.x, prob.lo, prob.hi
     fixed = np.where(g > 0, x <= lo, x >= hi)
@@ -742,7 +818,7 @@ def _box_step(prob: _Problem, run: _Settings, rows: _Rows, g: np.ndarray) -> np.
     dx = x - rows.ref if run.lam else None
     c = run.lam + rows.mu
     for _ in range(_PASSES):
-        delta = _damped_step(prob, rows, fixed if fixed.any() else None, moved, dx, c, run.lam)
+        delta = _damped_step(prob, rows, fixed if fixed.any() else None, dx, c, run.lam)
         if moved is not None:
             delta += moved
         x_try = x + delta
@@ -759,13 +835,12 @@ def _box_step(prob: _Problem, run: _Settings, rows: _Rows, g: np.ndarray) -> np.
     return delta
 
 
-def _damped_step(prob, rows, fixed, moved, dx, c, lam) -> np.ndarray:
-    """Minimise ‖r + J·(moved + d)‖² + λ‖dx + d‖² + μ‖d‖² over d on the joints not ``fixed``.
+def _damped_step(prob, rows, fixed, dx, c, lam) -> np.ndarray:
+    """Minimise ‖r + J·d‖² + λ‖dx + d‖² + μ‖d‖² over d on the joints not ``fixed``.
 
     rows.Jt (A, nf, 3m) transposed Jacobian, rows.at.r (A, 3m) residuals, fixed (A, nf) joints
-    whose step is ``moved`` (A, nf) (None: no joint fixed, no move), dx (A, nf) the pose minus the
-    posture term's (None when λ = 0), c (A,) λ + μ.  Solves the smaller of the nf² and (3m)²
-    systems; returns d (A, nf), 0 on the fixed joints.
+    held out (None: none), dx (A, nf) the pose minus the posture term's (None when λ = 0), c (A,)
+    λ + μ.  Solves the smaller of the nf² and (3m)² systems; returns d (A, nf), 0 on the fixed joints.
     """
     Jt, r = rows.Jt, rows.at.r
     if fixed is not None:
@@ -773,8 +848,6 @@ def _damped_step(prob, rows, fixed, moved, dx, c, lam) -> np.ndarray:
         Jt = Jt * free[..., None]
         if lam:
             dx = dx * free
-        if moved is not None:
-            r = r + (moved[:, None, :] @ Jt)[:, 0]  # the residuals once the fixed joints have moved
     if prob.dual:  # (JᵀJ + cI)⁻¹ Jᵀ = Jᵀ (JJᵀ + cI)⁻¹, with the posture term's pull split off
         M = np.swapaxes(Jt, 1, 2) @ Jt + c[:, None, None] * prob.eye
         if lam:
