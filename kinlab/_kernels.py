@@ -53,10 +53,10 @@ def max_threads() -> int:
 def run(kernel, threads: int, *args) -> None:
     """``kernel(*args)`` on ``threads`` threads (1 .. :func:`max_threads`), one caller at a time.
 
-    On one thread the kernel's serial twin runs instead, in the calling thread (no pool, no lock):
-    the parallel loop's dispatch and its blocks' boundaries cost ~10% there.
+    On one thread a per-vertex kernel's serial twin runs instead, in the calling thread (no pool,
+    no lock): the parallel loop's dispatch and its blocks' boundaries cost ~10% there.
     """
-    if threads == 1:
+    if threads == 1 and kernel in _SERIAL:
         _SERIAL[kernel](*args)
         return
     with _LOCK:
@@ -159,54 +159,53 @@ def _columns(Wt, S, V, N, out, out_n, a, n, acc) -> None:
     """Vertices ``a .. a+n-1`` from the weights' transpose ``Wt`` (nw, nv), C-ordered: vectorised across vertices.
 
     ``acc`` (12, >= n) is scratch: row ``k`` gathers entry ``k`` (S's layout) of the block's blends,
-    two weights columns per pass (a pass reads and writes ``acc`` once for 24 multiply-adds per
-    vertex, SIMD across vertices, the 24 transform entries in registers); then each vertex's blend is
-    applied to it.
+    four weights columns per pass (a pass reads and writes ``acc`` once for 48 multiply-adds per
+    vertex, SIMD across vertices, the 48 transform entries in registers or broadcast from L1); then
+    each vertex's blend is applied to it.
     """
     nw = Wt.shape[0]
     acc[:, :n] = 0.0
     r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11 = (
         acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9], acc[10], acc[11]
     )  # fmt: skip
-    for p in range(0, nw - 1, 2):
-        u, v = Wt[p, a : a + n], Wt[p + 1, a : a + n]
-        s, t = S[p], S[p + 1]  # their 24 entries stay in registers through the loop over the block
+    for p in range(0, nw - 3, 4):
+        u, v, w, x = Wt[p, a : a + n], Wt[p + 1, a : a + n], Wt[p + 2, a : a + n], Wt[p + 3, a : a + n]
+        s, t, q, e = S[p], S[p + 1], S[p + 2], S[p + 3]
+        # Scalars, not s[k] in the loop: LLVM then hoists them out of it.
         s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = (
             s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11]
         )  # fmt: skip
         t0, t1, t2, t3, t4, t5, t6, t7, t8, t9, t10, t11 = (
             t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], t[11]
         )  # fmt: skip
+        q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, q10, q11 = (
+            q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11]
+        )  # fmt: skip
+        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = (
+            e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], e[11]
+        )  # fmt: skip
         for i in range(n):
-            x, y = u[i], v[i]
-            r0[i] = (r0[i] + s0 * x) + t0 * y
-            r1[i] = (r1[i] + s1 * x) + t1 * y
-            r2[i] = (r2[i] + s2 * x) + t2 * y
-            r3[i] = (r3[i] + s3 * x) + t3 * y
-            r4[i] = (r4[i] + s4 * x) + t4 * y
-            r5[i] = (r5[i] + s5 * x) + t5 * y
-            r6[i] = (r6[i] + s6 * x) + t6 * y
-            r7[i] = (r7[i] + s7 * x) + t7 * y
-            r8[i] = (r8[i] + s8 * x) + t8 * y
-            r9[i] = (r9[i] + s9 * x) + t9 * y
-            r10[i] = (r10[i] + s10 * x) + t10 * y
-            r11[i] = (r11[i] + s11 * x) + t11 * y
-    if nw % 2:
-        u, s = Wt[nw - 1, a : a + n], S[nw - 1]
+            c0, c1, c2, c3 = u[i], v[i], w[i], x[i]
+            r0[i] = (((r0[i] + s0 * c0) + t0 * c1) + q0 * c2) + e0 * c3
+            r1[i] = (((r1[i] + s1 * c0) + t1 * c1) + q1 * c2) + e1 * c3
+            r2[i] = (((r2[i] + s2 * c0) + t2 * c1) + q2 * c2) + e2 * c3
+            r3[i] = (((r3[i] + s3 * c0) + t3 * c1) + q3 * c2) + e3 * c3
+            r4[i] = (((r4[i] + s4 * c0) + t4 * c1) + q4 * c2) + e4 * c3
+            r5[i] = (((r5[i] + s5 * c0) + t5 * c1) + q5 * c2) + e5 * c3
+            r6[i] = (((r6[i] + s6 * c0) + t6 * c1) + q6 * c2) + e6 * c3
+            r7[i] = (((r7[i] + s7 * c0) + t7 * c1) + q7 * c2) + e7 * c3
+            r8[i] = (((r8[i] + s8 * c0) + t8 * c1) + q8 * c2) + e8 * c3
+            r9[i] = (((r9[i] + s9 * c0) + t9 * c1) + q9 * c2) + e9 * c3
+            r10[i] = (((r10[i] + s10 * c0) + t10 * c1) + q10 * c2) + e10 * c3
+            r11[i] = (((r11[i] + s11 * c0) + t11 * c1) + q11 * c2) + e11 * c3
+    for p in range(nw - nw % 4, nw):  # the last 0-3 columns, one per pass
+        u, s = Wt[p, a : a + n], S[p]
         for k in range(12):
             for i in range(n):
                 acc[k, i] += s[k] * u[i]
     for i in range(n):
         m = (r0[i], r1[i], r2[i], r3[i], r4[i], r5[i], r6[i], r7[i], r8[i], r9[i], r10[i], r11[i])
         _store(a + i, m, V, N, out, out_n)
-
-
-@_serial
-def _columns_all(Wt, S, V, N, out, out_n) -> None:
-    """:func:`lbs_columns` on the calling thread."""
-    acc = np.empty((12, _COLUMNS))
-    for a in range(0, V.shape[0], _COLUMNS):
-        _columns(Wt, S, V, N, out, out_n, a, min(_COLUMNS, V.shape[0] - a), acc)
 
 
 @_jit
@@ -256,5 +255,6 @@ def lbs_ell(C, D, S, V, N, out, out_n) -> None:
         _ell(C[a:b], D[a:b], S, V[a:b], _part(N, a, b), out[a:b], _part(out_n, a, b))
 
 
-# Each kernel's serial twin, for one thread: the block functions take whole arrays as well.
-_SERIAL = {lbs_dense: _rows, lbs_csr: _csr, lbs_ell: _ell, lbs_columns: _columns_all}
+# The per-vertex kernels' serial twins, for one thread: their block functions take whole arrays as well.
+# (lbs_columns has none: its blocks looped over serially ran ~1.2x slower than the parallel loop on one thread.)
+_SERIAL = {lbs_dense: _rows, lbs_csr: _csr, lbs_ell: _ell}
