@@ -6,12 +6,13 @@ next to this file when that directory is writable, else in the user's cache dire
 the kernels still work, compiled once per process.  ``fastmath`` allows only fused multiply-adds:
 no reordered sums, and NaN/inf propagate as in numpy.
 
-The LBS kernels run in parallel over vertices (``prange``) on :func:`run`'s thread count, one
-call at a time.  Their threads come from numba's own pool ("workqueue"), unless the user chose a
-threading layer (``NUMBA_THREADING_LAYER``): numba would otherwise pick GNU OpenMP where it is
-installed, and a process that has used it kills its forked children (``multiprocessing``'s
-default on Linux, the grader's fork server).  The workqueue pool forks safely but must not be
-entered by two Python threads at once, hence the lock.
+The LBS kernels run in parallel over blocks of vertices (``prange``) on :func:`run`'s thread
+count, one call at a time (on one thread the per-vertex ones run serially in the caller's thread).
+Their threads come from numba's own pool ("workqueue"), unless the user chose a threading layer
+(``NUMBA_THREADING_LAYER``): numba would otherwise pick GNU OpenMP where it is installed, and a
+process that has used it kills its forked children (``multiprocessing``'s default on Linux, the
+grader's fork server).  The workqueue pool forks safely but must not be entered by two Python
+threads at once, hence the lock.
 """
 
 from __future__ import annotations

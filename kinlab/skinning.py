@@ -269,17 +269,17 @@ def _linear_blend(skin: SkinBinding, T: np.ndarray, N: np.ndarray | None) -> tup
         nv = skin.n_vertices
         posed, normals = np.empty((nv, 3)), None if N is None else np.empty((nv, 3))
         sums, mins = (np.empty(nv), np.empty(nv)) if checking else (None, None)  # None: compiled without
-        k, V = skin._kernels, skin.vertices
+        kernels, V = skin._kernels, skin.vertices
         if skin._ell is not None:
-            kernel, args = k.lbs_ell, (*skin._ell, S, V, N, posed, normals)
+            kernel, args = kernels.lbs_ell, (*skin._ell, S, V, N, posed, normals)
         elif skin.sparse:
             W = skin._W
-            kernel, args = k.lbs_csr, (W.indptr, W.indices, W.data, S, V, N, posed, normals, sums, mins)
+            kernel, args = kernels.lbs_csr, (W.indptr, W.indices, W.data, S, V, N, posed, normals, sums, mins)
         elif skin._Wt is not None:
-            kernel, args = k.lbs_columns, (skin._Wt, S, V, N, posed, normals)
+            kernel, args = kernels.lbs_columns, (skin._Wt, S, V, N, posed, normals)
         else:
-            kernel, args = k.lbs_dense, (skin._W, S, V, N, posed, normals, sums, mins)
-        k.run(kernel, skin.threads, *args)
+            kernel, args = kernels.lbs_dense, (skin._W, S, V, N, posed, normals, sums, mins)
+        kernels.run(kernel, skin.threads, *args)
         if checking:
             skin._report_first(sums, mins)
         return posed, normals
