@@ -504,6 +504,21 @@ def test_every_compiled_kernel_gives_the_same_bits(monkeypatch):
                 np.testing.assert_array_equal(N, results[0][1])
 
 
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(binding_case())
+def test_compiled_kernels_agree_bit_for_bit_on_drawn_rigs(monkeypatch, case):
+    # The same rule as above on small drawn cases: one column, one vertex, empty rows, negative weights,
+    # columns without a bone.
+    pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
+    monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
+    skel, col, V, W = case
+    T = kl.forward_kinematics(skel)
+    first = kl.SkinBinding(V, W, col, check=False).lbs(T)
+    for Wx in (W, sp.csr_matrix(W)):
+        for copy in (True, False):
+            np.testing.assert_array_equal(kl.SkinBinding(V, Wx, col, check=False, copy=copy).lbs(T), first)
+
+
 def test_fixed_width_rows_hold_exactly_the_csr_entries():
     from kinlab.skinning import _fixed_width
 
