@@ -29,7 +29,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
 _LOCK = threading.Lock()
 
 
-def _compiler(parallel: bool):
+def compiler(parallel: bool):
     """The decorator compiling a kernel (``parallel``: its ``prange`` loops run on numba's threads)."""
     options = {"nogil": True, "fastmath": {"contract"}, "parallel": parallel}
 
@@ -42,8 +42,8 @@ def _compiler(parallel: bool):
     return compile_
 
 
-_jit = _compiler(parallel=True)
-_serial = _compiler(parallel=False)  # a block of a kernel: compiled on its own, so LLVM sees its loops whole
+_jit = compiler(parallel=True)
+_serial = compiler(parallel=False)  # a block of a kernel: compiled on its own, so LLVM sees its loops whole
 
 
 def max_threads() -> int:

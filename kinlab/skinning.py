@@ -23,13 +23,13 @@ when a binding is made, keeps to numpy and scipy, whose results agree with the l
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
+from ._numba import kernels
 from ._validate import as_array, as_index_array
 from .errors import KinlabValueError, WeightsError, warn
 from .rotations import quaternion_multiply, rotation_to_quaternion
@@ -156,7 +156,7 @@ class SkinBinding:
         self.n_weights = W.shape[1]
         self.sparse = sp.issparse(W)
         self._pivot = self._row = self._rest_normals = None  # built on first use
-        self._kernels = _compiled()
+        self._kernels = kernels("_kernels")
         self.threads = _thread_count(threads, self._kernels)
         self._M = self._Wt = self._ell = None
         if self.sparse:
@@ -432,17 +432,6 @@ def _thread_count(threads: int | None, kernels) -> int:
     if n < 1 or (kernels is not None and n > most):
         raise KinlabValueError(f"threads: expected 1 to {kernels.max_threads() if kernels else 'any'}, got {n}")
     return min(n, most)
-
-
-def _compiled():
-    """The compiled kernels (module ``_kernels``), or None without numba or with ``KINLAB_NO_NUMBA`` set."""
-    if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
-        return None
-    try:
-        from . import _kernels as kernels
-    except ImportError:  # numba is not installed (or does not support this numpy)
-        return None
-    return kernels
 
 
 def _blend_and_apply(

@@ -12,16 +12,9 @@ from strategies import random_tree
 import kinlab as kl
 
 
-@pytest.fixture(autouse=True, params=["numba", "numpy"])
-def backend(request, monkeypatch):
-    """Every test here runs on the compiled LM iteration (numba, the `fast` extra) and on numpy
-    (``KINLAB_NO_NUMBA=1``, read by each solve)."""
-    if request.param == "numba":
-        pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
-        monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
-    else:
-        monkeypatch.setenv("KINLAB_NO_NUMBA", "1")
-    return request.param
+@pytest.fixture(autouse=True)
+def _on_each_backend(backend):
+    """Every test here runs on the compiled LM iteration (numba, the `fast` extra) and on numpy."""
 
 
 def random_poses(skel, count, seed):

@@ -177,17 +177,6 @@ def test_lbs_rejects_non_finite_weights_even_unchecked(bad):
 # --- SkinBinding: prepared once, then one product per frame ----------------------------------------
 
 
-@pytest.fixture(params=["numba", "numpy"])
-def backend(request, monkeypatch):
-    """LBS by the compiled kernels, or by the numpy/scipy fallback (``KINLAB_NO_NUMBA=1``)."""
-    if request.param == "numba":
-        pytest.importorskip("numba", reason="numba (the `fast` extra) is not installed")
-        monkeypatch.delenv("KINLAB_NO_NUMBA", raising=False)
-    else:
-        monkeypatch.setenv("KINLAB_NO_NUMBA", "1")
-    return request.param
-
-
 @st.composite
 def binding_case(draw):
     """A posed tree, a random weight column per bone (some bones without one), and weights that

@@ -16,19 +16,12 @@ writable, else numba's user cache directory), as ``kinlab._kernels`` is.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
+from .._kernels import compiler
 from . import solver as _s
 
-_OPTIONS = {"nogil": True, "fastmath": {"contract"}}
-
-
-def _jit(f):
-    try:
-        return numba.njit(cache=True, **_OPTIONS)(f)
-    except RuntimeError:  # numba found no writable cache directory
-        return numba.njit(**_OPTIONS)(f)
+_jit = compiler(parallel=False)
 
 
 # The solver's constants, as compile-time globals of the kernels.

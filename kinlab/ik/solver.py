@@ -37,8 +37,6 @@ to rounding.
 
 from __future__ import annotations
 
-import functools
-import os
 import time
 import weakref
 from collections.abc import Callable
@@ -48,6 +46,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._frames import DEG, engine, tip_items
+from .._numba import kernels
 from .._validate import as_array, as_index_array, as_number
 from ..errors import KinlabTypeError, KinlabValueError, ShapeError
 from ..rig import Rig
@@ -230,23 +229,6 @@ def solve_ik_batch(
 # The problem: validated inputs, laid out for the solver
 
 
-def _compiled():
-    """The compiled iteration (module ``kinlab.ik._compiled``), or None without numba or with
-    ``KINLAB_NO_NUMBA`` set (read for each solve)."""
-    if os.environ.get("KINLAB_NO_NUMBA", "") not in ("", "0"):
-        return None
-    return _load_compiled()
-
-
-@functools.cache
-def _load_compiled():
-    try:
-        from . import _compiled as kernel
-    except ImportError:  # numba is not installed (or does not support this numpy)
-        return None
-    return kernel
-
-
 _KERNEL_CHAINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # Chain -> its arrays, see below
 
 
@@ -401,7 +383,7 @@ class _Problem:
         self.eye = np.eye(min(3 * items.bone.size, self.cols.size))
         on_chain = st.below[bones].any(axis=0)  # bones whose length can carry an effector
         self.reach = float(skeleton.length[on_chain].sum())
-        self.kernel = _compiled()
+        self.kernel = kernels("ik._compiled")
         if self.kernel is not None:
             self.kernel_chain = _kernel_chain(self)
 
