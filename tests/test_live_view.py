@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import kinlab as kl
 
@@ -110,3 +112,80 @@ def test_linked_sliders_pose_the_view_without_a_round_trip():
     ]:
         with pytest.raises(error, match=match):
             view.link_pose_sliders(sliders, slots)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 40), st.floats(1.0, 120.0), st.floats(-5.0, 5.0), st.integers(0, 2**32 - 1))
+def test_bake_sends_poses_as_their_fk_and_transforms_as_given(n_frames, fps, start, seed):
+    rig = kl.demo_rig("robot-arm")
+    skel, n = rig.skeleton, rig.skeleton.n_bones
+    view = LiveView(rig)
+    rng = np.random.default_rng(seed)
+    poses = rng.uniform(np.maximum(skel.xzx_min, -150), np.minimum(skel.xzx_max, 150), (n_frames, n, 3))
+    view.bake(poses, fps, start, captions=[f"frame {i}" for i in range(n_frames)])
+    clip = view.clip
+    assert (clip["n_frames"], clip["fps"], clip["start"], view.source) == (n_frames, fps, start, "clip")
+    T = np.array([kl.forward_kinematics(skel.at(p)) for p in poses])  # one pose at a time: independent of the batch
+    np.testing.assert_allclose(_column_major(clip["matrices"], np.float32), T.reshape(-1, 4, 4), atol=1e-5)
+    assert clip["captions"] == [f"frame {i}" for i in range(n_frames)]
+    np.testing.assert_array_equal(view.baked.poses, poses)
+    # squash and stretch, a root that travels: transforms that no angles give, sent as they are
+    S = T.copy()
+    S[..., :3, :3] *= rng.uniform(0.3, 3.0, (n_frames, n, 1, 3))
+    S[..., :3, 3] += rng.normal(size=(n_frames, 1, 3))
+    view.bake(T=S, fps=fps, start=start)
+    np.testing.assert_allclose(_column_major(view.clip["matrices"], np.float32), S.reshape(-1, 4, 4), atol=1e-4)
+    assert view.baked.poses is None and "captions" not in view.clip
+    # the frame shown at a time: the nearest frame time (brute force), held at the ends
+    times = start + np.arange(n_frames) / fps
+    for when in rng.uniform(start - 1, times[-1] + 1, 20):
+        nearest = int(np.argmin(np.abs(times - when)))
+        assert abs(times[view.baked.frame_at(when)] - when) <= abs(times[nearest] - when) + 1e-9
+
+
+def test_bake_refuses_what_it_cannot_play_naming_the_field():
+    rig = kl.demo_rig("robot-arm")
+    n = rig.skeleton.n_bones
+    view = LiveView(rig)
+    T = np.broadcast_to(np.eye(4), (3, n, 4, 4)).copy()
+    projective = T.copy()
+    projective[1, 2, 3, 0] = 0.5
+    for kwargs, error, match in [
+        ({}, kl.KinlabValueError, "exactly one of poses .* got neither"),
+        ({"poses": np.zeros((3, n, 3)), "T": T}, kl.KinlabValueError, "got both"),
+        ({"poses": np.zeros((3, n + 1, 3))}, kl.ShapeError, "poses"),
+        ({"T": T[:, :, :3]}, kl.ShapeError, "T"),
+        ({"T": projective}, kl.KinlabValueError, r"T\[1, 2\]: expected an affine transform"),
+        ({"T": T[:0]}, kl.KinlabValueError, "at least one frame"),
+        ({"T": T, "fps": 0}, kl.KinlabValueError, "fps"),
+        ({"T": T, "fps": float("nan")}, kl.KinlabValueError, "fps"),
+        ({"T": T, "fps": True}, kl.KinlabValueError, "fps"),
+        ({"T": T, "start": float("inf")}, kl.KinlabValueError, "start"),
+        ({"T": T, "captions": ["a", "b"]}, kl.KinlabValueError, r"captions: expected one line per frame \(3\), got 2"),
+    ]:
+        with pytest.raises(error, match=match):
+            view.bake(**kwargs)
+    assert view.baked is None and view.source == "pose"  # nothing was sent
+
+
+def test_frame_holds_the_whole_clip_seen_from_the_direction_asked():
+    clip = kl.read_bvh(kl.DEMO_CLIP)  # a root that travels: the first pose's framing misses most of the walk
+    t = clip.frame_times[::4]
+    T = kl.posed_transforms(clip, t)
+    view = LiveView(clip)
+    view.orbit = {"position": [5.0, 0, 0], "target": [0.0, 0, 0], "up": [0.0, 1, 0]}  # the user turned it
+    view.bake(T=T, fps=1 / (t[1] - t[0]))
+    view.frame()
+    ends = np.concatenate([kl.tips(clip.skeleton, T=T).reshape(-1, 3), kl.tails(clip.skeleton, T=T).reshape(-1, 3)])
+    center, radius = np.array(view.camera["center"]), view.camera["radius"]
+    assert np.linalg.norm(ends - center, axis=1).max() <= radius + 1e-9
+    assert radius <= 0.5 * np.ptp(ends, axis=0).max() * np.sqrt(3) + 1e-9  # a bounding sphere, not a huge one
+    assert view.orbit == {} and view.look["radius"] == radius  # the new framing is shown, markers sized to it
+    corners = [[-0.3, 0, 0], [1.9, 0, 0], [-0.3, 1.5, 0], [1.9, 1.5, 0]]
+    view.frame(corners, direction=(0.2, 0.25, 1.0))
+    np.testing.assert_allclose(view.camera["center"], [0.8, 0.75, 0])
+    np.testing.assert_allclose(view.camera["direction"], np.array([0.2, 0.25, 1.0]) / np.linalg.norm([0.2, 0.25, 1]))
+    with pytest.raises(kl.KinlabValueError, match="direction: expected a nonzero"):
+        view.frame(corners, direction=(0, 0, 0))
+    with pytest.raises(kl.ShapeError, match="points"):
+        view.frame([[0.0, 1.0]])

@@ -37,12 +37,15 @@ from ..kinematics import forward_kinematics
 from ..rig import Rig
 from ..skeleton import Skeleton
 from .look import (
+    CAMERA_DIRECTION,
     COLORINGS,
     PATH_SAMPLES,
     SKINNING_METHODS,
+    Clip,
     bone_face_colors,
     bone_shape,
     camera_state,
+    check_clip,
     key_times,
     look_state,
     mesh_colors,
@@ -213,7 +216,7 @@ class LiveView(anywidget.AnyWidget):
         self._effectors = as_index_array(rig.ik_bones if effectors is None else effectors, "effectors", n)
         self._paths = as_index_array(list(paths), "paths", n)
         self._links: list[tuple[ipywidgets.Widget, int, int]] = []
-        self.clip_poses = np.zeros((0, n, 3))  # (F, n, 3) degrees: the poses of the clip last baked
+        self.baked: Clip | None = None  # the clip last baked
         self._coloring, self._bone = "skin", 0
         self._shading, self._opacity = shading, 1.0 if opacity is None else float(opacity)
         self._has_mesh = mesh and rig.vertices is not None and rig.faces is not None
@@ -453,31 +456,60 @@ class LiveView(anywidget.AnyWidget):
         self.paths = {"points": _f32(np.swapaxes(P, 0, 1).reshape(-1, 3)), "samples": m, "keys": _f32(keys)}
         return T
 
-    def bake(self, poses: ArrayLike, fps: float, start: float = 0.0, captions: Sequence[str] | None = None) -> None:
-        """Send a clip: (F, n, 3) poses (degrees) at ``fps`` from time ``start`` (seconds), as bone
-        matrices the browser plays at the display rate (:attr:`playing`, :attr:`time`, :attr:`loop`)
-        and shows at :attr:`time` when paused.  ``captions``: one line per frame, shown over the view.
+    def bake(
+        self,
+        poses: ArrayLike | None = None,
+        fps: float = 60.0,
+        start: float = 0.0,
+        captions: Sequence[str] | None = None,
+        *,
+        T: ArrayLike | None = None,
+    ) -> None:
+        """Send a clip that the browser plays at the display rate (:attr:`playing`, :attr:`time`,
+        :attr:`loop`, :meth:`link_clip`) and shows at :attr:`time` when paused; kept in :attr:`baked`.
+
+        poses     (F, n, 3) angles, degrees, one pose per frame (sent as their forward kinematics)
+        T         (F, n, 4, 4) posed transforms instead, sent as they are: for what angles cannot
+                  say, such as a root that travels (:func:`~kinlab.posed_transforms` of a mocap
+                  clip) or squash and stretch.  Give exactly one of ``poses`` and ``T``.
+        fps       frames per second (> 0);  start: the time of frame 0, seconds
+        captions  F lines, one per frame, shown over the view
         """
-        poses = as_array(poses, "poses", (None, self.skel.n_bones, 3))
-        if not len(poses) or not fps > 0:
-            raise KinlabValueError(f"bake: expected at least one pose and fps > 0, got {len(poses)} poses at {fps}")
-        clip = {
-            "matrices": column_major(forward_kinematics(self.skel, poses)),
-            "n_frames": len(poses),
-            "fps": float(fps),
-            "start": float(start),
-        }
-        if captions is not None:
-            clip["captions"] = [str(c) for c in captions]
+        clip = check_clip(self.skel, poses, T, fps, start, captions)
+        state = {"matrices": column_major(clip.T), "n_frames": clip.n_frames, "fps": clip.fps, "start": clip.start}
+        if clip.captions is not None:
+            state["captions"] = list(clip.captions)
         with self._lock, self.hold_sync():
-            self.clip_poses = poses
-            self.clip = clip
+            self.baked = clip
+            self.clip = state
             self.source = "clip"
 
     def bake_animation(self, animation: Animation, fps: float = 60.0) -> None:
         """Bake ``animation`` from its start to its end at ``fps`` (see :meth:`bake`)."""
         n = max(round(animation.duration * fps) + 1, 1)
         self.bake(animation.sample(animation.start + np.arange(n) / fps), fps, animation.start)
+
+    def frame(self, points: ArrayLike | None = None, *, direction: ArrayLike = CAMERA_DIRECTION) -> None:
+        """Aim the framing camera (the one ⟲ returns to) and show it, turned as the user left it
+        no more (:attr:`orbit` is cleared).
+
+        points     (m, 3) what must be in view; None: the bones over every frame of the clip last
+                   baked (the pose shown when none is) and the rest mesh
+        direction  (3,) from the framed centre towards the camera (default
+                   :data:`~kinlab.notebook.look.CAMERA_DIRECTION`)
+        """
+        if points is None:
+            T = forward_kinematics(self.skel)[None] if self.baked is None else self.baked.T
+            pts = [np.vstack(_bone_ends(self.skel, T)).reshape(-1, 3)]
+            if self._has_mesh:
+                pts.append(self.rig.vertices)
+            points = np.vstack(pts)
+        points = as_array(points, "points", (None, 3))
+        camera = camera_state(points, direction)
+        with self._lock, self.hold_sync():
+            self.orbit = {}
+            self.camera = camera
+            self.look = look_state(camera["radius"])
 
     def play(self, from_start: bool = True) -> None:
         """Play the baked clip in the browser (once, unless :attr:`loop`)."""

@@ -11,6 +11,7 @@ camera constants and colours exist once, in Python.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -18,14 +19,18 @@ from numpy.typing import ArrayLike
 
 from .._validate import as_array
 from ..animation import Animation
+from ..errors import KinlabValueError
+from ..kinematics import forward_kinematics
+from ..skeleton import Skeleton
 from ..skinning import SKINNING_METHODS as _SKINNING_METHODS
 from ..skinning import vertex_normals  # re-exported: the views shade with it
 
 __all__ = [
     "BACKGROUND", "BONE_COLORS", "CAMERA_DIRECTION", "CAMERA_FOV", "CAMERA_MARGIN", "CAMERA_UP", "COLORINGS",
-    "EFFECTOR", "GOAL", "PATH", "PATH_SAMPLES", "SKIN", "SKINNING_METHODS", "View",
-    "bone_colors", "bone_face_colors", "bone_shape", "camera_position", "camera_state", "framing", "heat_colors",
-    "key_times", "look_state", "mesh_colors", "path_times", "outward_faces", "vertex_normals", "weight_colors",
+    "EFFECTOR", "GOAL", "PATH", "PATH_SAMPLES", "SKIN", "SKINNING_METHODS", "Clip", "View",
+    "bone_colors", "bone_face_colors", "bone_shape", "camera_position", "camera_state", "check_clip", "framing",
+    "heat_colors", "key_times", "look_state", "mesh_colors", "path_times", "outward_faces", "vertex_normals",
+    "weight_colors",
 ]  # fmt: skip
 
 # One colour per weight column (bone), reused for bone pyramids and for blended weight colours.
@@ -138,15 +143,19 @@ def framing(points: ArrayLike) -> tuple[np.ndarray, float]:
     return center, max(float(np.linalg.norm(P - center, axis=1).max()), 1e-3)
 
 
-def camera_state(points: ArrayLike) -> dict[str, Any]:
+def camera_state(points: ArrayLike, direction: ArrayLike = CAMERA_DIRECTION) -> dict[str, Any]:
     """The camera that frames ``points`` ((m, 3): bones, mesh, the bones along key paths): what
     both backends start from and reset to, as the browser receives it.
 
-    returns  {"center": [x, y, z], "radius": r, "fov": degrees, "direction": unit [x, y, z],
-             "margin": m, "up": [x, y, z]}; see :func:`camera_position`
+    direction  (3,) from the framed centre towards the camera (any nonzero length)
+    returns    {"center": [x, y, z], "radius": r, "fov": degrees, "direction": unit [x, y, z],
+               "margin": m, "up": [x, y, z]}; see :func:`camera_position`
     """
     center, radius = framing(points)
-    direction = np.asarray(CAMERA_DIRECTION) / np.linalg.norm(CAMERA_DIRECTION)
+    direction = as_array(direction, "direction", (3,))
+    if not np.linalg.norm(direction) > 0:
+        raise KinlabValueError(f"direction: expected a nonzero (3,) vector towards the camera, got {direction}")
+    direction = direction / np.linalg.norm(direction)
     return {
         "center": center.tolist(), "radius": radius, "fov": CAMERA_FOV, "direction": direction.tolist(),
         "margin": CAMERA_MARGIN, "up": list(CAMERA_UP),
@@ -181,6 +190,75 @@ def key_times(animation: Animation) -> np.ndarray:
     return np.array(sorted({t for b in animation.bones for t, _ in animation.keys(b)}), float)
 
 
+@dataclass(frozen=True)
+class Clip:
+    """A clip as a view plays it, validated once (:func:`check_clip`), whichever backend draws it.
+
+    T         (F, n, 4, 4) posed transforms of the F frames (what the view shows)
+    poses     (F, n, 3) degrees the frames were baked from, or None for a clip of transforms
+    fps       frames per second;  start: the time of frame 0, seconds
+    captions  F lines shown over the frames, or None
+    """
+
+    T: np.ndarray
+    poses: np.ndarray | None
+    fps: float
+    start: float
+    captions: tuple[str, ...] | None
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.T)
+
+    def frame_at(self, time: float) -> int:
+        """The frame shown at ``time`` seconds: the nearest, held at both ends."""
+        return int(np.clip(round((time - self.start) * self.fps), 0, self.n_frames - 1))
+
+
+def _is_real(x: object) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def check_clip(
+    skeleton: Skeleton,
+    poses: ArrayLike | None,
+    T: ArrayLike | None,
+    fps: float,
+    start: float = 0.0,
+    captions: Sequence[str] | None = None,
+) -> Clip:
+    """The arguments of a view's ``bake`` as a :class:`Clip`, or a KinlabError naming the field.
+
+    poses  (F, n, 3) degrees, or T (F, n, 4, 4) posed transforms (affine: bottom row 0 0 0 1;
+           squash and stretch or a travelling root are fine): exactly one of the two
+    """
+    n = skeleton.n_bones
+    if (poses is None) == (T is None):
+        raise KinlabValueError("bake: expected exactly one of poses ((F, n, 3) degrees) and T ((F, n, 4, 4)), got "
+                               + ("both" if poses is not None else "neither"))  # fmt: skip
+    if poses is not None:
+        poses = as_array(poses, "poses", (None, n, 3))
+        T = forward_kinematics(skeleton, poses) if len(poses) else np.zeros((0, n, 4, 4))
+    else:
+        T = as_array(T, "T", (None, n, 4, 4))
+        bad = np.argwhere(np.abs(T[..., 3, :] - (0.0, 0.0, 0.0, 1.0)).max(axis=-1) > 1e-9)
+        if len(bad):
+            f, b = bad[0]
+            raise KinlabValueError(f"T[{f}, {b}]: expected an affine transform (bottom row 0 0 0 1), got bottom row "
+                                   f"{T[f, b, 3].tolist()}")  # fmt: skip
+    if not len(T):
+        raise KinlabValueError("bake: expected at least one frame, got 0")
+    if not _is_real(fps) or not 0 < fps < np.inf:
+        raise KinlabValueError(f"fps: expected frames per second > 0, got {fps!r}")
+    if not _is_real(start) or not np.isfinite(start):
+        raise KinlabValueError(f"start: expected the time of the first frame in seconds, got {start!r}")
+    if captions is not None:
+        captions = tuple(str(c) for c in captions)
+        if len(captions) != len(T):
+            raise KinlabValueError(f"captions: expected one line per frame ({len(T)}), got {len(captions)}")
+    return Clip(T, poses, float(fps), float(start), captions)
+
+
 @runtime_checkable
 class View(Protocol):
     """What a 3D view of a rig does, whoever draws it: :class:`~kinlab.notebook.live.LiveView` (the
@@ -204,11 +282,11 @@ class View(Protocol):
     webgl      False when the view cannot draw (a browser without WebGL 2); the widget then shows
                pictures instead
 
-    Attributes: ``clip_poses`` (F, n, 3) degrees, the clip last baked; ``skel`` the view's own
-    copy of the rig's skeleton, posed as shown.
+    Attributes: ``baked`` the :class:`Clip` last baked (None before); ``skel`` the view's own copy
+    of the rig's skeleton, posed as shown.
     """
 
-    clip_poses: np.ndarray
+    baked: Clip | None
 
     time: float
     playing: bool
@@ -235,8 +313,17 @@ class View(Protocol):
         """Pose the view ((n, 3) degrees, or T (n, 4, 4)) and change what it shows; every argument
         is optional.  ``solved``: the drag request this pose answers (:attr:`solved` once shown)."""
 
-    def bake(self, poses: ArrayLike, fps: float, start: float = 0.0, captions: Sequence[str] | None = None) -> None:
-        """Show a clip of (F, n, 3) poses at ``fps`` from ``start`` seconds, at :attr:`time`."""
+    def bake(
+        self,
+        poses: ArrayLike | None = None,
+        fps: float = 60.0,
+        start: float = 0.0,
+        captions: Sequence[str] | None = None,
+        *,
+        T: ArrayLike | None = None,
+    ) -> None:
+        """Show a clip of (F, n, 3) poses, or of (F, n, 4, 4) posed transforms ``T``, at ``fps``
+        from ``start`` seconds, at :attr:`time` (:func:`check_clip` says what is accepted)."""
 
     def play(self, from_start: bool = True) -> None:
         """Play the baked clip (once unless :attr:`loop`)."""

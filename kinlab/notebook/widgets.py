@@ -42,7 +42,7 @@ from ..kinematics import tips
 from ..rig import Rig
 from ..weights import automatic_weights
 from .cells import own_by_cell
-from .look import SKINNING_METHODS, View
+from .look import SKINNING_METHODS, Clip, View, check_clip
 from .mailbox import Mailbox
 
 __all__ = [
@@ -234,8 +234,7 @@ class PictureView(W.Image):
 
         import_pyvista()  # import it here, before the render thread needs it
         self.skel = rig.skeleton.copy()  # the pose shown (sliders linked in the kernel change one angle)
-        self.clip_poses = np.zeros((0, self.skel.n_bones, 3))  # (F, n, 3) degrees: the clip last baked
-        self._clip = (1.0, 0.0)  # its fps and start time
+        self.baked: Clip | None = None  # the clip last baked
         self._showing_clip = False
         self._pose_sliders = _PoseSliders(lambda: self.skel.xzx, self.update)
         self._links: list[W.link] = []
@@ -264,29 +263,36 @@ class PictureView(W.Image):
             self._showing_clip = False
         self.renderer.post(**state)
 
-    def bake(self, poses: ArrayLike, fps: float, start: float = 0.0, captions: Sequence[str] | None = None) -> None:
-        """Show a clip of (F, n, 3) poses (degrees) at ``fps`` from ``start`` seconds, at
-        :attr:`time` (``captions`` are the browser view's; the widgets show them beside pictures)."""
-        poses = as_array(poses, "poses", (None, self.skel.n_bones, 3))
-        if not len(poses) or not fps > 0:
-            raise KinlabValueError(f"bake: expected at least one pose and fps > 0, got {len(poses)} poses at {fps}")
-        self.clip_poses, self._clip = poses, (float(fps), float(start))
+    def bake(
+        self,
+        poses: ArrayLike | None = None,
+        fps: float = 60.0,
+        start: float = 0.0,
+        captions: Sequence[str] | None = None,
+        *,
+        T: ArrayLike | None = None,
+    ) -> None:
+        """Show a clip of (F, n, 3) poses (degrees), or of (F, n, 4, 4) posed transforms ``T``, at
+        ``fps`` from ``start`` seconds, at :attr:`time` (:func:`~kinlab.notebook.look.check_clip`;
+        ``captions`` are the browser view's: the widgets show them beside pictures)."""
+        self.baked = check_clip(self.skel, poses, T, fps, start, captions)
         self._showing_clip = True
         self._show_clip()
 
-    def _frame_at(self, time_s: float) -> int:
-        fps, start = self._clip
-        return int(np.clip(round((time_s - start) * fps), 0, len(self.clip_poses) - 1))
-
     def _show_clip(self) -> None:
-        if self._showing_clip and len(self.clip_poses):
-            self.skel.xzx = self.clip_poses[self._frame_at(self.time)]
-            self.renderer.post(xzx=self.skel.xzx.copy())
+        clip = self.baked
+        if self._showing_clip and clip is not None:
+            i = clip.frame_at(self.time)
+            if clip.poses is None:
+                self.renderer.post(T=clip.T[i])
+            else:
+                self.skel.xzx = clip.poses[i]
+                self.renderer.post(xzx=self.skel.xzx.copy())
 
     def play(self, from_start: bool = True) -> None:
         """Play the baked clip (once, unless :attr:`loop`)."""
-        if from_start:
-            self.time = self._clip[1]
+        if from_start and self.baked is not None:
+            self.time = self.baked.start
         self._showing_clip = True
         self.playing = True
 
@@ -296,11 +302,15 @@ class PictureView(W.Image):
             self._player.start()
 
     def _play(self) -> None:
-        fps, start = self._clip
-        end = start + (len(self.clip_poses) - 1) / fps
+        clip = self.baked
+        if clip is None:
+            self.playing = False
+            return
+        fps, start = clip.fps, clip.start
+        end = start + (clip.n_frames - 1) / fps
         time0 = start if self.time >= end - 1e-9 else self.time
         t0 = time.perf_counter()
-        while self.playing and not self._closed and len(self.clip_poses):
+        while self.playing and not self._closed:
             frame_start = time.perf_counter()
             now = time0 + frame_start - t0
             if now > end:
@@ -1107,9 +1117,9 @@ class IKWidget(_RigView):
     def _show_caption(self) -> None:
         """While a replay plays, the counter says which iteration is shown."""
         view = self.view
-        if self._captions and len(view.clip_poses) == len(self._captions):
-            k = int(np.clip(round(view.time * REPLAY_FPS), 0, len(self._captions) - 1))
-            self.counter.value = self._captions[k]
+        clip = view.baked
+        if self._captions and clip is not None and clip.captions == tuple(self._captions):
+            self.counter.value = self._captions[clip.frame_at(view.time)]
 
     def _draw_plot(self) -> None:
         energy = np.array([e for _, e in self._history[1:]], float)
