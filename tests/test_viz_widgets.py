@@ -493,6 +493,32 @@ def test_live_weights_widget_sends_colours_once_per_choice():
         w.close()
 
 
+def test_live_weights_widget_twists_in_the_browser():
+    """The twist slider is linked to the chosen bone's θ1 in every view (no pose from the kernel
+    while it moves); choosing another bone relinks it and sends the pose that untwists the old one."""
+    finger = kl.demo_rig("finger")
+    w = kl.WeightsWidget(finger, size=(200, 140))
+    try:
+        sent = [view.pose_id for view in w.views]
+        assert all(view.pose_links == [[w.twist, w.bone, 0]] for view in w.views)
+        w.twist.value = 150  # as the browser reports the slider it moved
+        assert [view.pose_id for view in w.views] == sent  # the browser drew it: nothing sent
+        expected = np.zeros((finger.skeleton.n_bones, 3))
+        expected[w.bone, 0] = 150
+        for view in w.views:
+            np.testing.assert_array_equal(view.xzx, expected)  # the kernel hears of it all the same
+        for view in w.views:  # the browser reports the pose it shows
+            view.set_state({"pose": memoryview(expected.tobytes())})
+        old = w.bone
+        w.bone = next(b for _, b in w.bone_picker.options if b != old)
+        expected[old, 0], expected[w.bone, 0] = 0, 150
+        for view, first in zip(w.views, sent, strict=True):
+            assert view.pose_links == [[w.twist, w.bone, 0]] and view.pose_id == first + 1
+            np.testing.assert_array_equal(np.frombuffer(view.pose, np.float64).reshape(-1, 3), expected)
+    finally:
+        w.close()
+
+
 def test_no_webgl_in_the_browser_switches_to_pictures(arm):
     w = kl.PoseWidget(arm, size=(160, 120))
     try:

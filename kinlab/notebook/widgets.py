@@ -1170,6 +1170,8 @@ class WeightsWidget(_RigView):
         skel = rig.skeleton
         self._weighted = [b for b in range(skel.n_bones) if skel.weight_index[b] >= 0]
         self.bone = self._weighted[len(self._weighted) // 2]
+        self.twist = _slider("twist", min=-180, max=180, step=5, value=0, readout_format=".0f")
+        self.twist.add_class("kinlab-drive")
         third = (max(int(size[0]) // 3 - 8, 120), int(size[1]))
         self._add_view(third, dict(scene_options, coloring="heat", skeleton=True, bone=self.bone))
         self.lbs_view = self._add_view(third, dict(scene_options, method="lbs", coloring="weights"))
@@ -1179,14 +1181,13 @@ class WeightsWidget(_RigView):
         self.method_picker = _toggles(
             [("file", "file"), ("bone heat", "heat"), ("envelope", "envelope")], "file", "weights"
         )
-        self.twist = _slider("twist", min=-180, max=180, step=5, value=0, readout_format=".0f")
-        self.twist.add_class("kinlab-drive")
         self._weights = {"file": rig.weights}
         self._links = [W.link((self, "bone"), (self.bone_picker, "value")),
                        W.link((self, "method"), (self.method_picker, "value"))]  # fmt: skip
         self.observe(lambda _: self._on_bone(), "bone")
         self.observe(lambda _: self._on_method(), "method")
-        self.twist.observe(lambda _: self._update(xzx=self.pose()), "value")
+        # the views follow the linked slider by themselves; the slots record the pose for a fallback
+        self.twist.observe(lambda _: self._update(xzx=self.pose(), send=False), "value")
         self._on_bone()
         captioned = [
             W.VBox([W.HTML(f"<b>{text}</b>"), self._slot(i)], layout=W.Layout(flex="1 1 0", min_width="0"))
@@ -1215,7 +1216,13 @@ class WeightsWidget(_RigView):
         a[self.bone, 0] = self.twist.value
         return a
 
+    def _attach(self, index: int, view: View) -> None:
+        super()._attach(index, view)
+        view.link_pose_sliders([self.twist], [(self.bone, 0)])  # the browser twists the bone
+
     def _on_bone(self) -> None:
+        for view in self.views:  # relinked before the pose is sent: the new bone twists, the old one untwists
+            view.link_pose_sliders([self.twist], [(self.bone, 0)])
         self._update(0, bone=self.bone)
         self._update(xzx=self.pose())
 
