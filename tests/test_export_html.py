@@ -1,7 +1,8 @@
 """``kinlab export-html``: static pages whose live views play without a kernel, with nothing
 fetched from outside the site's folder.
 
-A small notebook written here (a timeline, a pose widget and an IK widget, and some math) is
+A small notebook written here (a timeline, a pose widget, an IK widget, a weights widget and some
+math) is
 exported through the command line, once run by a kernel and once from its saved widget state
 (``--no-execute``).  Each page is opened in Debian's chromium (Playwright) from disk with every
 request outside the site's folder refused, and checked: no page errors, every 3D view drawn
@@ -48,7 +49,23 @@ CELLS = [
     ("code", "import kinlab as kl\nrig = kl.demo_rig('robot-arm')\nkl.TimelineWidget(rig, size=(400, 300))"),
     ("code", "kl.PoseWidget(kl.demo_rig('finger'), size=(400, 300))"),
     ("code", "kl.IKWidget(rig, size=(400, 300))"),
+    ("code", "kl.WeightsWidget(kl.demo_rig('finger'), size=(600, 200))"),
 ]  # fmt: skip
+# The controls of the small page's widgets, by label: those that work without a kernel (linked
+# in the browser: the time and play, pose angles, the twist) and those that need it (disabled)
+CONTROLS = [
+    ({"play", "t (s)"},
+     {"linearCatmull-RomTCB", "tension", "continuity", "bias", "bone", "key at", "delete", "θ1", "θ2", "θ3",
+      "set key at t", "move key to t"}),
+    ({"θ1 twist", "θ2 bend", "θ3 twist"}, {"bone", "LBSDQS", "reset pose"}),
+    (set(), {"goal", "x", "y", "z", "solver", "iterations", "replay"}),
+    ({"twist"}, {"bone", "weights"}),
+]  # fmt: skip
+# a widget's controls (the outer element of each): [label, needs the kernel]
+_CONTROLS = """w => [...w.querySelectorAll('.lm-Widget')].filter(el => el.matches(
+    '.widget-slider, .widget-dropdown, .widget-button, .widget-toggle-button, .widget-toggle-buttons, .widget-text'))
+  .map(el => [(el.querySelector('.widget-label')?.textContent || el.textContent).trim(),
+              el.classList.contains('kinlab-needs-kernel')])"""
 
 
 def _notebook(path: Path, cells=CELLS) -> Path:
@@ -326,7 +343,12 @@ def browser(tmp_path_factory):
 @pytest.mark.parametrize("which", ["executed", "saved"])
 def test_pages_play_offline(browser, sites, which):
     found = _check_page(browser, sites[which], "small.html")
-    assert found["views"] == 3 and found["played"] == 1 and found["slid"] == 2 and found["math"] == 3, found
+    assert found["views"] == 6 and found["played"] == 1 and found["slid"] == 3 and found["math"] == 3, found
+    widgets = browser.locator(".kinlab-widget")
+    for i, (works, needs) in enumerate(CONTROLS):
+        controls = widgets.nth(i).evaluate(_CONTROLS)
+        got = ({label for label, kernel in controls if not kernel}, {label for label, kernel in controls if kernel})
+        assert got == (works, needs), f"widget {i}: (without a kernel, needing one) = {got}"
     # the pose widget's slider moved the finger, posed by the browser's FK: kinlab's, without a kernel
     view = browser.locator(".kinlab-widget").nth(1).locator(".kinlab-live")
     angles, fk = view.evaluate("el => [el.kinlab.poseAngles(), el.kinlab.forwardKinematics()]")
