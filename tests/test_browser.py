@@ -379,6 +379,11 @@ def _plays(page, widget, view, label: str) -> float:
         stats = view.evaluate("el => el.kinlab.playStats()")
         play.click()
     assert stats["frames"] >= 10, f"{label}: the clip did not play ({stats})"
+    # playing, the browser tells the kernel the time only now and then; paused, at once: where it stopped
+    time.sleep(0.5)
+    shown = view.evaluate("el => el.kinlab.shownTime()")
+    told = float(_view(page, view.get_attribute("data-kinlab-id"), "print(repr(view.time))"))
+    assert told == pytest.approx(shown, abs=1e-9), f"{label}: paused at {shown} s, the kernel heard {told} s"
     return 1000 * stats["frames"] / (stats["now"] - stats["started"])
 
 

@@ -441,6 +441,28 @@ def test_live_timeline_bakes_the_clip_as_sampled_fk(arm):
         w.close()
 
 
+def test_live_timeline_moves_its_angle_sliders_at_the_pause_not_during_playback(arm):
+    """While the browser plays, the time it reports moves the playhead only; pausing shows the
+    angles at the time playback stopped (the animation's, sampled there)."""
+    w = kl.TimelineWidget(arm, size=(160, 120))
+    try:
+        b = w.bone
+        moved = []
+        for s in w.angles:
+            s.observe(lambda ch: moved.append(ch["new"]), "value")
+        playhead = w.playhead.value
+        w.play.value = True  # as the browser's play button reports it
+        assert w.playing  # (the view plays in the browser: linked there)
+        for when in (0.4, 0.9, 1.4):  # the browser's reports of the time (through the linked slider)
+            w.time_slider.value = when
+        assert not moved and w.playhead.value != playhead
+        w.play.value = False
+        expected = np.clip(w.animation.sample(1.4)[b], arm.skeleton.xzx_min[b], arm.skeleton.xzx_max[b])
+        np.testing.assert_allclose([s.value for s in w.angles], expected, atol=1e-9)
+    finally:
+        w.close()
+
+
 def test_live_ik_widget_solves_browser_drags_newest_first():
     rig = kl.demo_rig("character")
     w = kl.IKWidget(rig, size=(160, 120))

@@ -14,6 +14,7 @@ export function testHooks(view) {
     pendingDrags: () => drag.pending,
     received: () => view.received,
     shownFrame: () => playback.shown,
+    shownTime: () => playback.time, // the clip time shown (null before a clip played or was scrubbed)
     boneMatrices: () => Array.from(scene.boneData.subarray(0, 16 * scene.n)), // float32, as uploaded
     forwardKinematics: () => Array.from(pose.world), // double precision, the browser's last FK
     poseAngles: () => Array.from(pose.angles),

@@ -4,7 +4,10 @@
 
 import { f32 } from "./util.js";
 
-const SYNC_MS = 250; // how often the kernel (and a time slider linked to the view) hears of the time
+// how often the kernel (and a time slider linked to the view) hears of the time while a clip
+// plays: each time, the linked slider is laid out again and the kernel's widget may answer with
+// updates of its own, main-thread work that a frame waits for; at a pause or the end, at once
+const SYNC_MS = 500;
 
 export class Playback {
   // model: the view's model; show(M): upload float32 matrices; drawNow(): draw in this task;
@@ -15,6 +18,7 @@ export class Playback {
     this.shown = -1; // the clip frame shown (-1: the pose, not the clip)
     this.time = null; // the time shown, as the browser knows it (ahead of the model while playing)
     this.ownTime = false;
+    this.tick = (now) => this.step(now); // one callback for every animation frame (no allocation per frame)
   }
 
   get clip() {
@@ -32,9 +36,14 @@ export class Playback {
     const clip = this.clip;
     const i = this.frameAt(t);
     if (i === null) return;
-    if (!this.data || this.data.source !== clip.matrices) this.data = { source: clip.matrices, M: f32(clip.matrices) };
-    const size = this.data.M.length / clip.n_frames;
-    this.show(this.data.M.subarray(size * i, size * (i + 1)));
+    if (!this.data || this.data.source !== clip.matrices) {
+      // each frame's matrices as a view made once per clip, not once per frame drawn
+      const M = f32(clip.matrices);
+      const size = M.length / clip.n_frames;
+      const frames = Array.from({ length: clip.n_frames }, (_, k) => M.subarray(size * k, size * (k + 1)));
+      this.data = { source: clip.matrices, frames };
+    }
+    this.show(this.data.frames[i]);
     this.shown = i;
     this.caption(clip.captions ? clip.captions[i] : "");
   }
@@ -48,11 +57,26 @@ export class Playback {
     if (time >= end - 1e-9) time = clip.start;
     Object.assign(this.stats, { t0: now, time0: time, frames: 0, started: now, lastSync: now, last: -1 });
     cancelAnimationFrame(this.handle);
-    this.handle = requestAnimationFrame((t) => this.step(t));
+    this.handle = requestAnimationFrame(this.tick);
   }
 
   stop() {
     cancelAnimationFrame(this.handle);
+  }
+
+  // paused: the kernel and a linked slider hear where (playback told them only now and then)
+  pause() {
+    this.stop();
+    if (this.time !== null && this.time !== this.model.get("time")) this.tell(this.time);
+  }
+
+  tell(t, done = false) {
+    this.stats.lastSync = performance.now();
+    this.ownTime = true;
+    this.model.set("time", t);
+    if (done) this.model.set("playing", false);
+    this.model.save_changes();
+    this.ownTime = false;
   }
 
   step(now) {
@@ -73,15 +97,8 @@ export class Playback {
       this.showAt(t);
       this.drawNow(); // in this animation frame, not the next
     }
-    if (done || now - this.stats.lastSync > SYNC_MS) {
-      this.stats.lastSync = now;
-      this.ownTime = true;
-      this.model.set("time", t);
-      if (done) this.model.set("playing", false);
-      this.model.save_changes();
-      this.ownTime = false;
-    }
-    if (!done) this.handle = requestAnimationFrame((t) => this.step(t));
+    if (done || now - this.stats.lastSync > SYNC_MS) this.tell(t, done);
+    if (!done) this.handle = requestAnimationFrame(this.tick);
   }
 
   // onPose(): show the pose again (the source went back to "pose")
@@ -107,7 +124,7 @@ export class Playback {
         this.time = m.get("time");
         if (clipShown()) this.showAt(m.get("time"));
       },
-      "change:playing": () => (m.get("playing") ? this.start() : this.stop()),
+      "change:playing": () => (m.get("playing") ? this.start() : this.pause()),
     };
   }
 

@@ -805,6 +805,8 @@ class TimelineWidget(_RigView):
 
     def _show_playing(self, playing: bool) -> None:
         self.play.description, self.play.icon = ("pause", "pause") if playing else ("play", "play")
+        if not playing:
+            self._show_angles()  # where playback stopped (they stay put while it plays)
 
     def _on_curve(self) -> None:
         t_, c, b = (s.value for s in self.tcb)
@@ -836,7 +838,10 @@ class TimelineWidget(_RigView):
             row.limit(skel.xzx_min[b, k], skel.xzx_max[b, k], value[k])
 
     def _on_time(self) -> None:
-        self._show_angles()
+        # while the browser plays, the kernel hears of the time a few times a second: the playhead
+        # follows; the three angle sliders (a relayout of each in the page) wait for the pause
+        if not self.playing:
+            self._show_angles()
         self._show_playhead()
 
     def _edit(self, action: str) -> None:
