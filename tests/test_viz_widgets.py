@@ -295,6 +295,28 @@ def test_ik_widget_reaches_a_moved_goal(arm):
         w.close()
 
 
+def test_ik_widget_solves_a_moving_slider_in_steps_then_fully_once_it_rests(arm):
+    """As a drag: each slider value is solved within a frame's time, and once the slider rests the
+    goal is solved fully and reported; replay then holds the steps' iterations too."""
+    w = kl.IKWidget(arm, size=(160, 120))
+    try:
+        w.xyz[1].value = w.xyz[1].value - 0.3  # from the start at full reach to a reachable goal
+        assert w.wait()
+        limits = []
+        solve = w.solve
+        w.solve = lambda goals, max_time=None, report=True: limits.append(max_time) or solve(goals, max_time, report)
+        for _ in range(5):
+            w.xyz[0].value = w.xyz[0].value + 0.02
+        assert w.wait()
+        assert limits[-1] is None and limits[:-1] and set(limits[:-1]) == {widgets.DRAG_SOLVE_TIME}, limits
+        np.testing.assert_allclose(kl.tips(arm.skeleton.at(w.pose), w.bones), w.goals, atol=1e-4)
+        assert w.result.reason in w.counter.value and not w.replay.disabled
+        assert len(w._history) - 1 >= w.result.iterations  # the full solve's iterations, and the steps'
+        np.testing.assert_array_equal(w._history[-1][0], w.pose)
+    finally:
+        w.close()
+
+
 def test_picture_view_reports_the_drag_it_answers():
     finger = kl.demo_rig("finger")
     view = widgets.PictureView(finger, size=(64, 48))

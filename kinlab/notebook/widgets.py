@@ -53,6 +53,7 @@ __all__ = [
 BACKENDS = ("live", "pyvista")
 BAKE_FPS = 60.0  # the timeline's clip: poses at the display rate (at least)
 DRAG_SOLVE_TIME = 1 / 60  # seconds a solve may take during a drag: a frame; the drag's end is solved fully
+SLIDER_REST = 0.3  # seconds a goal slider rests before its goal is solved fully (as a drag's end)
 FINAL_RESTARTS = 32  # a solve that ends a move may restart elsewhere when the current pose cannot reach
 REPLAY_FPS = 12.0  # iterations per second when a solve is replayed
 CONTROLS_WIDTH = 330  # px: the column of controls beside a view
@@ -911,11 +912,14 @@ class IKWidget(_RigView):
 
     One goal per end effector (bones ``bones``, default ``rig.ik_bones``), dragged with the mouse
     in the live view (in the plane facing the camera) or moved with x/y/z sliders; the rig is
-    re-solved from its current pose after every move, and only the newest goal is solved (moves
-    that arrive during a solve replace each other).  The solver is :func:`solve_ik` (fast enough
-    to follow a drag) or the textbook projected gradient descent (``iterations`` steps at most).
-    "replay" shows the last solve's iterations one by one; the plot shows its energy per iteration,
-    and the status line why the solver stopped (:attr:`IKResult.reason`).
+    re-solved from its current pose as the goal moves (each step within a frame's time), and
+    fully once it rests (the drag's end, a slider still for ``SLIDER_REST`` s); only the newest
+    goal is solved (moves that arrive during a solve replace each other).  The solver is
+    :func:`solve_ik` (fast enough to follow a drag) or the textbook projected gradient descent
+    (``iterations`` steps at most).  "replay" shows the last move's iterations one by one (its
+    steps' and the full solve's); the plot shows their energy per iteration (each step's against
+    the goals of its time), and the status line why the full solve stopped
+    (:attr:`IKResult.reason`).
 
     Traits: ``goals`` (k, 3), assign a new array to move them (solved at once); ``result`` the
     newest solve's :class:`~kinlab.IKResult` (None before the first).
@@ -941,7 +945,9 @@ class IKWidget(_RigView):
         self.pose = skel.xzx.copy()
         self._lock = threading.RLock()  # goals are changed by comm threads, read by the solver thread
         self._moving = False  # goals are being set by a slider or a drag (which solve them themselves)
-        self._history: list[tuple[np.ndarray, float]] = []
+        self._history: list[tuple[np.ndarray, float]] = []  # (pose, energy) of the last move's iterations
+        self._moving_history: list[tuple[np.ndarray, float]] = []  # those of the move going on
+        self._rest: threading.Timer | None = None  # the full solve due when a goal slider rests
         self._captions: list[str] = []
         self._solves = Mailbox(self._solve_request, on_error=self._set_error, name="kinlab-ik")
         self.goals = tips(skel, self.bones)  # (k, 3) start at the current tips: nothing to solve
@@ -1013,12 +1019,23 @@ class IKWidget(_RigView):
                 sl.value = float(np.clip(self.goals[self.goal.value, i], sl.min, sl.max))
 
     def _on_slider(self, i: int, value: float) -> None:
+        # a slider moves as a drag does: each value solved within a frame's time, and the goal
+        # solved fully (restarts, the counter, the plot) once the slider has rested SLIDER_REST s
         if self._syncing:
             return
         with self._lock:
             goals = self.goals.copy()
             goals[self.goal.value, i] = value
-            self._set_goals(goals, None, True)
+            self._set_goals(goals, None, False)
+            if self._rest is not None:
+                self._rest.cancel()
+            self._rest = threading.Timer(SLIDER_REST, self._rested)
+            self._rest.daemon = True
+            self._rest.start()
+
+    def _rested(self) -> None:
+        with self._lock:
+            self._solves.post((np.array(self.goals), None, True))
 
     def _on_drag(self, drag: dict) -> None:
         """A drag from the browser: {"goal": k, "position": [x, y, z], "seq": s, "done": bool}."""
@@ -1037,14 +1054,23 @@ class IKWidget(_RigView):
     def _solve_request(self, request: tuple[np.ndarray, int | None, bool]) -> None:
         goals, seq, final = request
         # during a drag: a frame's time from the current pose (the best pose so far if it runs
-        # out), and no counter or plot (each one more message, the plot more than a solve)
-        pose = self.solve(goals, max_time=None if final else DRAG_SOLVE_TIME, report=final)
+        # out), and no counter or plot (each one more message, the plot more than a solve).  The
+        # pose goes out first: a message queued behind another on the server's websocket waits
+        # for the browser's acknowledgement of that one (Nagle's algorithm, ~40 ms)
+        pose = self.solve(goals, max_time=None if final else DRAG_SOLVE_TIME, report=False)
         self._update(xzx=pose, goals=goals, solved=seq)
         if final:
+            self._report()
             self._draw_plot()
 
     def wait(self, timeout: float = 10.0) -> bool:
-        """Block until the newest goal is solved and every view shows it."""
+        """Block until the newest goal is solved (fully, once a moved slider has rested) and every
+        view shows it."""
+        rest = self._rest
+        if rest is not None:
+            rest.join(timeout)
+            if rest.is_alive():
+                return False
         return self._solves.wait(timeout) and super().wait(timeout)
 
     def solve(self, goals: np.ndarray, max_time: float | None = None, report: bool = True) -> np.ndarray:
@@ -1074,12 +1100,20 @@ class IKWidget(_RigView):
                 restarts=0 if max_time is not None else FINAL_RESTARTS,
                 callback=lambda it, a, e: history.append((np.array(a).reshape(-1, 3), e)),
             )  # fmt: skip
-        self.pose, self._history = result.angles, history
+        # a move (a drag, a slide) is solved in steps: its iterations are kept until it is reported
+        self._moving_history += history[1:] if self._moving_history else history
+        self.pose = result.angles
         self.result = result
         if report:
-            self.counter.value = self._summary(result)
-            self.replay.disabled = len(history) < 2
+            self._report()
         return result.angles
+
+    def _report(self) -> None:
+        """The last solve under the controls: why it stopped, how far it went; replay (and the
+        plot) then show every iteration since the goals last rested."""
+        self._history, self._moving_history = self._moving_history, []
+        self.counter.value = self._summary(self.result)
+        self.replay.disabled = len(self._history) < 2
 
     def _textbook_result(self, pose: np.ndarray, goals: np.ndarray, history: list) -> IKResult:
         """The textbook descent's answer as an :class:`IKResult` (it stops when no step lowers E)."""
@@ -1145,6 +1179,8 @@ class IKWidget(_RigView):
         _show_plot(self.plot, _figure_png(draw, size=(3.6, 2.0), margins=(0.2, 0.96, 0.22, 0.95)))
 
     def close(self) -> None:
+        if self._rest is not None:
+            self._rest.cancel()
         self._solves.close()
         super().close()
 
