@@ -295,26 +295,31 @@ def _frames_per_key(page, widget, view, label: str) -> list[float]:
 def _matrices_are_fk(page, view, label: str) -> None:
     """What the browser uploaded: FK of the kernel's pose, or of the clip frame it shows.  A pose
     shown from angles: the browser's own FK (double precision) is kinlab's to 1e-6, and the
-    kernel has heard of the angles that linked sliders set in the browser."""
-    M, fk, angles, shown = view.evaluate(
-        "el => [el.kinlab.boneMatrices(), el.kinlab.forwardKinematics(), el.kinlab.poseAngles(),"
-        " el.kinlab.shownFrame()]"
-    )
-    errors = _view(
-        page,
-        view.get_attribute("data-kinlab-id"),
-        f"angles = np.array({angles}).reshape(-1, 3)\n"
-        "for _ in range(40):  # the sliders' values reach the kernel on their own comms\n"
-        f"    if {shown} >= 0 or np.array_equal(view.xzx, angles): break\n"
-        "    time.sleep(0.05)\n"
-        f"T = kl.forward_kinematics(view.skel, view.xzx) if {shown} < 0 else view.baked.T[{shown}]\n"
-        f"M = np.array({M}).reshape(-1, 4, 4).transpose(0, 2, 1)\n"
-        f"fk = np.array({fk}).reshape(-1, 4, 4).transpose(0, 2, 1)\n"
-        f"fk_err = float(np.abs(fk - T).max()) if {shown} < 0 and not view.matrices else 0.0\n"
-        f"angle_err = float(np.abs(view.xzx - angles).max()) if {shown} < 0 else 0.0\n"
-        "print(float(np.abs(M - T).max()), fk_err, angle_err)",
-    )
-    err, fk_err, angle_err = map(float, errors.split())
+    kernel has heard of the angles that linked sliders set in the browser.  Read again while a
+    pose is on its way (an IK widget's full solve, once its slider has rested)."""
+    for _ in range(10):
+        M, fk, angles, shown = view.evaluate(
+            "el => [el.kinlab.boneMatrices(), el.kinlab.forwardKinematics(), el.kinlab.poseAngles(),"
+            " el.kinlab.shownFrame()]"
+        )
+        errors = _view(
+            page,
+            view.get_attribute("data-kinlab-id"),
+            f"angles = np.array({angles}).reshape(-1, 3)\n"
+            "for _ in range(40):  # the sliders' values reach the kernel on their own comms\n"
+            f"    if {shown} >= 0 or np.array_equal(view.xzx, angles): break\n"
+            "    time.sleep(0.05)\n"
+            f"T = kl.forward_kinematics(view.skel, view.xzx) if {shown} < 0 else view.baked.T[{shown}]\n"
+            f"M = np.array({M}).reshape(-1, 4, 4).transpose(0, 2, 1)\n"
+            f"fk = np.array({fk}).reshape(-1, 4, 4).transpose(0, 2, 1)\n"
+            f"fk_err = float(np.abs(fk - T).max()) if {shown} < 0 and not view.matrices else 0.0\n"
+            f"angle_err = float(np.abs(view.xzx - angles).max()) if {shown} < 0 else 0.0\n"
+            "print(float(np.abs(M - T).max()), fk_err, angle_err)",
+        )
+        err, fk_err, angle_err = map(float, errors.split())
+        if err < 1e-5 and fk_err < 1e-6 and angle_err == 0:
+            return
+        time.sleep(0.2)
     assert err < 1e-5, f"{label}: the browser's bone matrices differ from kinlab's FK by {err}"
     assert fk_err < 1e-6, f"{label}: the browser's FK differs from kinlab's by {fk_err}"
     assert angle_err == 0, f"{label}: the kernel's angles differ from the browser's by {angle_err}"

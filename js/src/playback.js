@@ -4,17 +4,21 @@
 
 import { f32 } from "./util.js";
 
-// how often the kernel (and a time slider linked to the view) hears of the time while a clip
+// How often the kernel (and a time slider linked to the view) hears of the time while a clip
 // plays: each time, the linked slider is laid out again and the kernel's widget may answer with
-// updates of its own, main-thread work that a frame waits for; at a pause or the end, at once
+// updates of its own (in a big notebook, a relayout of the page), main-thread work that a frame
+// waits for.  Every SYNC_MS at most, and only after SYNC_FRAMES frames drawn, so that where
+// frames are slow (software WebGL) the syncs stay a small share of them; at a pause or the
+// end, at once.
 const SYNC_MS = 500;
+const SYNC_FRAMES = 10;
 
 export class Playback {
   // model: the view's model; show(M): upload float32 matrices; drawNow(): draw in this task;
   // caption(text): the line shown over the view
   constructor(model, { show, drawNow, caption, alive }) {
     Object.assign(this, { model, show, drawNow, caption, alive });
-    this.stats = { frames: 0, started: 0, lastSync: 0, t0: 0, time0: 0, last: -1 };
+    this.stats = { frames: 0, started: 0, lastSync: 0, sinceSync: 0, t0: 0, time0: 0, last: -1 };
     this.shown = -1; // the clip frame shown (-1: the pose, not the clip)
     this.time = null; // the time shown, as the browser knows it (ahead of the model while playing)
     this.ownTime = false;
@@ -55,7 +59,7 @@ export class Playback {
     const end = clip.start + (clip.n_frames - 1) / clip.fps;
     let time = this.model.get("time");
     if (time >= end - 1e-9) time = clip.start;
-    Object.assign(this.stats, { t0: now, time0: time, frames: 0, started: now, lastSync: now, last: -1 });
+    Object.assign(this.stats, { t0: now, time0: time, frames: 0, started: now, lastSync: now, sinceSync: 0, last: -1 });
     cancelAnimationFrame(this.handle);
     this.handle = requestAnimationFrame(this.tick);
   }
@@ -72,6 +76,7 @@ export class Playback {
 
   tell(t, done = false) {
     this.stats.lastSync = performance.now();
+    this.stats.sinceSync = 0;
     this.ownTime = true;
     this.model.set("time", t);
     if (done) this.model.set("playing", false);
@@ -94,10 +99,11 @@ export class Playback {
     if (i !== this.stats.last) {
       this.stats.last = i;
       this.stats.frames += 1;
+      this.stats.sinceSync += 1;
       this.showAt(t);
       this.drawNow(); // in this animation frame, not the next
     }
-    if (done || now - this.stats.lastSync > SYNC_MS) this.tell(t, done);
+    if (done || (now - this.stats.lastSync > SYNC_MS && this.stats.sinceSync >= SYNC_FRAMES)) this.tell(t, done);
     if (!done) this.handle = requestAnimationFrame(this.tick);
   }
 

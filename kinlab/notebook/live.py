@@ -490,8 +490,8 @@ class LiveView(anywidget.AnyWidget):
         self.bake(animation.sample(animation.start + np.arange(n) / fps), fps, animation.start)
 
     def frame(self, points: ArrayLike | None = None, *, direction: ArrayLike = CAMERA_DIRECTION) -> None:
-        """Aim the framing camera (the one ⟲ returns to) and show it, turned as the user left it
-        no more (:attr:`orbit` is cleared).
+        """Aim the framing camera (the one ⟲ returns to) at ``points`` and show it: a camera the
+        user turned is let go (:attr:`orbit` is cleared).
 
         points     (m, 3) what must be in view; None: the bones over every frame of the clip last
                    baked (the pose shown when none is) and the rest mesh
