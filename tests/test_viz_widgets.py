@@ -295,6 +295,28 @@ def test_ik_widget_reaches_a_moved_goal(arm):
         w.close()
 
 
+def test_ik_widget_solves_a_moving_slider_in_steps_then_fully_once_it_rests(arm):
+    """As a drag: each slider value is solved within a frame's time, and once the slider rests the
+    goal is solved fully and reported; replay then holds the steps' iterations too."""
+    w = kl.IKWidget(arm, size=(160, 120))
+    try:
+        w.xyz[1].value = w.xyz[1].value - 0.3  # from the start at full reach to a reachable goal
+        assert w.wait()
+        limits = []
+        solve = w.solve
+        w.solve = lambda goals, max_time=None, report=True: limits.append(max_time) or solve(goals, max_time, report)
+        for _ in range(5):
+            w.xyz[0].value = w.xyz[0].value + 0.02
+        assert w.wait()
+        assert limits[-1] is None and limits[:-1] and set(limits[:-1]) == {widgets.DRAG_SOLVE_TIME}, limits
+        np.testing.assert_allclose(kl.tips(arm.skeleton.at(w.pose), w.bones), w.goals, atol=1e-4)
+        assert w.result.reason in w.counter.value and not w.replay.disabled
+        assert len(w._history) - 1 >= w.result.iterations  # the full solve's iterations, and the steps'
+        np.testing.assert_array_equal(w._history[-1][0], w.pose)
+    finally:
+        w.close()
+
+
 def test_picture_view_reports_the_drag_it_answers():
     finger = kl.demo_rig("finger")
     view = widgets.PictureView(finger, size=(64, 48))
@@ -441,6 +463,28 @@ def test_live_timeline_bakes_the_clip_as_sampled_fk(arm):
         w.close()
 
 
+def test_live_timeline_moves_its_angle_sliders_at_the_pause_not_during_playback(arm):
+    """While the browser plays, the time it reports moves the playhead only; pausing shows the
+    angles at the time playback stopped (the animation's, sampled there)."""
+    w = kl.TimelineWidget(arm, size=(160, 120))
+    try:
+        b = w.bone
+        moved = []
+        for s in w.angles:
+            s.observe(lambda ch: moved.append(ch["new"]), "value")
+        playhead = w.playhead.value
+        w.play.value = True  # as the browser's play button reports it
+        assert w.playing  # (the view plays in the browser: linked there)
+        for when in (0.4, 0.9, 1.4):  # the browser's reports of the time (through the linked slider)
+            w.time_slider.value = when
+        assert not moved and w.playhead.value != playhead
+        w.play.value = False
+        expected = np.clip(w.animation.sample(1.4)[b], arm.skeleton.xzx_min[b], arm.skeleton.xzx_max[b])
+        np.testing.assert_allclose([s.value for s in w.angles], expected, atol=1e-9)
+    finally:
+        w.close()
+
+
 def test_live_ik_widget_solves_browser_drags_newest_first():
     rig = kl.demo_rig("character")
     w = kl.IKWidget(rig, size=(160, 120))
@@ -489,6 +533,32 @@ def test_live_weights_widget_sends_colours_once_per_choice():
         envelope = kl.automatic_weights(finger.vertices, finger.faces, finger.skeleton, method="envelope")
         _, weights = skin_influences(envelope, finger.skeleton.weight_index)
         assert lbs.mesh["influence_weights"] == weights.tobytes()
+    finally:
+        w.close()
+
+
+def test_live_weights_widget_twists_in_the_browser():
+    """The twist slider is linked to the chosen bone's θ1 in every view (no pose from the kernel
+    while it moves); choosing another bone relinks it and sends the pose that untwists the old one."""
+    finger = kl.demo_rig("finger")
+    w = kl.WeightsWidget(finger, size=(200, 140))
+    try:
+        sent = [view.pose_id for view in w.views]
+        assert all(view.pose_links == [[w.twist, w.bone, 0]] for view in w.views)
+        w.twist.value = 150  # as the browser reports the slider it moved
+        assert [view.pose_id for view in w.views] == sent  # the browser drew it: nothing sent
+        expected = np.zeros((finger.skeleton.n_bones, 3))
+        expected[w.bone, 0] = 150
+        for view in w.views:
+            np.testing.assert_array_equal(view.xzx, expected)  # the kernel hears of it all the same
+        for view in w.views:  # the browser reports the pose it shows
+            view.set_state({"pose": memoryview(expected.tobytes())})
+        old = w.bone
+        w.bone = next(b for _, b in w.bone_picker.options if b != old)
+        expected[old, 0], expected[w.bone, 0] = 0, 150
+        for view, first in zip(w.views, sent, strict=True):
+            assert view.pose_links == [[w.twist, w.bone, 0]] and view.pose_id == first + 1
+            np.testing.assert_array_equal(np.frombuffer(view.pose, np.float64).reshape(-1, 3), expected)
     finally:
         w.close()
 

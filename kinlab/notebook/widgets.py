@@ -42,7 +42,7 @@ from ..kinematics import tips
 from ..rig import Rig
 from ..weights import automatic_weights
 from .cells import own_by_cell
-from .look import SKINNING_METHODS, View
+from .look import SKINNING_METHODS, Clip, View, check_clip
 from .mailbox import Mailbox
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
 BACKENDS = ("live", "pyvista")
 BAKE_FPS = 60.0  # the timeline's clip: poses at the display rate (at least)
 DRAG_SOLVE_TIME = 1 / 60  # seconds a solve may take during a drag: a frame; the drag's end is solved fully
+SLIDER_REST = 0.3  # seconds a goal slider rests before its goal is solved fully (as a drag's end)
 FINAL_RESTARTS = 32  # a solve that ends a move may restart elsewhere when the current pose cannot reach
 REPLAY_FPS = 12.0  # iterations per second when a solve is replayed
 CONTROLS_WIDTH = 330  # px: the column of controls beside a view
@@ -234,8 +235,7 @@ class PictureView(W.Image):
 
         import_pyvista()  # import it here, before the render thread needs it
         self.skel = rig.skeleton.copy()  # the pose shown (sliders linked in the kernel change one angle)
-        self.clip_poses = np.zeros((0, self.skel.n_bones, 3))  # (F, n, 3) degrees: the clip last baked
-        self._clip = (1.0, 0.0)  # its fps and start time
+        self.baked: Clip | None = None  # the clip last baked
         self._showing_clip = False
         self._pose_sliders = _PoseSliders(lambda: self.skel.xzx, self.update)
         self._links: list[W.link] = []
@@ -264,29 +264,36 @@ class PictureView(W.Image):
             self._showing_clip = False
         self.renderer.post(**state)
 
-    def bake(self, poses: ArrayLike, fps: float, start: float = 0.0, captions: Sequence[str] | None = None) -> None:
-        """Show a clip of (F, n, 3) poses (degrees) at ``fps`` from ``start`` seconds, at
-        :attr:`time` (``captions`` are the browser view's; the widgets show them beside pictures)."""
-        poses = as_array(poses, "poses", (None, self.skel.n_bones, 3))
-        if not len(poses) or not fps > 0:
-            raise KinlabValueError(f"bake: expected at least one pose and fps > 0, got {len(poses)} poses at {fps}")
-        self.clip_poses, self._clip = poses, (float(fps), float(start))
+    def bake(
+        self,
+        poses: ArrayLike | None = None,
+        fps: float = 60.0,
+        start: float = 0.0,
+        captions: Sequence[str] | None = None,
+        *,
+        T: ArrayLike | None = None,
+    ) -> None:
+        """Show a clip of (F, n, 3) poses (degrees), or of (F, n, 4, 4) posed transforms ``T``, at
+        ``fps`` from ``start`` seconds, at :attr:`time` (:func:`~kinlab.notebook.look.check_clip`;
+        ``captions`` are the browser view's: the widgets show them beside pictures)."""
+        self.baked = check_clip(self.skel, poses, T, fps, start, captions)
         self._showing_clip = True
         self._show_clip()
 
-    def _frame_at(self, time_s: float) -> int:
-        fps, start = self._clip
-        return int(np.clip(round((time_s - start) * fps), 0, len(self.clip_poses) - 1))
-
     def _show_clip(self) -> None:
-        if self._showing_clip and len(self.clip_poses):
-            self.skel.xzx = self.clip_poses[self._frame_at(self.time)]
-            self.renderer.post(xzx=self.skel.xzx.copy())
+        clip = self.baked
+        if self._showing_clip and clip is not None:
+            i = clip.frame_at(self.time)
+            if clip.poses is None:
+                self.renderer.post(T=clip.T[i])
+            else:
+                self.skel.xzx = clip.poses[i]
+                self.renderer.post(xzx=self.skel.xzx.copy())
 
     def play(self, from_start: bool = True) -> None:
         """Play the baked clip (once, unless :attr:`loop`)."""
-        if from_start:
-            self.time = self._clip[1]
+        if from_start and self.baked is not None:
+            self.time = self.baked.start
         self._showing_clip = True
         self.playing = True
 
@@ -296,11 +303,15 @@ class PictureView(W.Image):
             self._player.start()
 
     def _play(self) -> None:
-        fps, start = self._clip
-        end = start + (len(self.clip_poses) - 1) / fps
+        clip = self.baked
+        if clip is None:
+            self.playing = False
+            return
+        fps, start = clip.fps, clip.start
+        end = start + (clip.n_frames - 1) / fps
         time0 = start if self.time >= end - 1e-9 else self.time
         t0 = time.perf_counter()
-        while self.playing and not self._closed and len(self.clip_poses):
+        while self.playing and not self._closed:
             frame_start = time.perf_counter()
             now = time0 + frame_start - t0
             if now > end:
@@ -795,6 +806,8 @@ class TimelineWidget(_RigView):
 
     def _show_playing(self, playing: bool) -> None:
         self.play.description, self.play.icon = ("pause", "pause") if playing else ("play", "play")
+        if not playing:
+            self._show_angles()  # where playback stopped (they stay put while it plays)
 
     def _on_curve(self) -> None:
         t_, c, b = (s.value for s in self.tcb)
@@ -826,7 +839,10 @@ class TimelineWidget(_RigView):
             row.limit(skel.xzx_min[b, k], skel.xzx_max[b, k], value[k])
 
     def _on_time(self) -> None:
-        self._show_angles()
+        # while the browser plays, the kernel hears of the time a few times a second: the playhead
+        # follows; the three angle sliders (a relayout of each in the page) wait for the pause
+        if not self.playing:
+            self._show_angles()
         self._show_playhead()
 
     def _edit(self, action: str) -> None:
@@ -896,11 +912,14 @@ class IKWidget(_RigView):
 
     One goal per end effector (bones ``bones``, default ``rig.ik_bones``), dragged with the mouse
     in the live view (in the plane facing the camera) or moved with x/y/z sliders; the rig is
-    re-solved from its current pose after every move, and only the newest goal is solved (moves
-    that arrive during a solve replace each other).  The solver is :func:`solve_ik` (fast enough
-    to follow a drag) or the textbook projected gradient descent (``iterations`` steps at most).
-    "replay" shows the last solve's iterations one by one; the plot shows its energy per iteration,
-    and the status line why the solver stopped (:attr:`IKResult.reason`).
+    re-solved from its current pose as the goal moves (each step within a frame's time), and
+    fully once it rests (the drag's end, a slider still for ``SLIDER_REST`` s); only the newest
+    goal is solved (moves that arrive during a solve replace each other).  The solver is
+    :func:`solve_ik` (fast enough to follow a drag) or the textbook projected gradient descent
+    (``iterations`` steps at most).  "replay" shows the last move's iterations one by one (its
+    steps' and the full solve's); the plot shows their energy per iteration (each step's against
+    the goals of its time), and the status line why the full solve stopped
+    (:attr:`IKResult.reason`).
 
     Traits: ``goals`` (k, 3), assign a new array to move them (solved at once); ``result`` the
     newest solve's :class:`~kinlab.IKResult` (None before the first).
@@ -926,7 +945,9 @@ class IKWidget(_RigView):
         self.pose = skel.xzx.copy()
         self._lock = threading.RLock()  # goals are changed by comm threads, read by the solver thread
         self._moving = False  # goals are being set by a slider or a drag (which solve them themselves)
-        self._history: list[tuple[np.ndarray, float]] = []
+        self._history: list[tuple[np.ndarray, float]] = []  # (pose, energy) of the last move's iterations
+        self._moving_history: list[tuple[np.ndarray, float]] = []  # those of the move going on
+        self._rest: threading.Timer | None = None  # the full solve due when a goal slider rests
         self._captions: list[str] = []
         self._solves = Mailbox(self._solve_request, on_error=self._set_error, name="kinlab-ik")
         self.goals = tips(skel, self.bones)  # (k, 3) start at the current tips: nothing to solve
@@ -998,12 +1019,23 @@ class IKWidget(_RigView):
                 sl.value = float(np.clip(self.goals[self.goal.value, i], sl.min, sl.max))
 
     def _on_slider(self, i: int, value: float) -> None:
+        # a slider moves as a drag does: each value solved within a frame's time, and the goal
+        # solved fully (restarts, the counter, the plot) once the slider has rested SLIDER_REST s
         if self._syncing:
             return
         with self._lock:
             goals = self.goals.copy()
             goals[self.goal.value, i] = value
-            self._set_goals(goals, None, True)
+            self._set_goals(goals, None, False)
+            if self._rest is not None:
+                self._rest.cancel()
+            self._rest = threading.Timer(SLIDER_REST, self._rested)
+            self._rest.daemon = True
+            self._rest.start()
+
+    def _rested(self) -> None:
+        with self._lock:
+            self._solves.post((np.array(self.goals), None, True))
 
     def _on_drag(self, drag: dict) -> None:
         """A drag from the browser: {"goal": k, "position": [x, y, z], "seq": s, "done": bool}."""
@@ -1022,14 +1054,23 @@ class IKWidget(_RigView):
     def _solve_request(self, request: tuple[np.ndarray, int | None, bool]) -> None:
         goals, seq, final = request
         # during a drag: a frame's time from the current pose (the best pose so far if it runs
-        # out), and no counter or plot (each one more message, the plot more than a solve)
-        pose = self.solve(goals, max_time=None if final else DRAG_SOLVE_TIME, report=final)
+        # out), and no counter or plot (each one more message, the plot more than a solve).  The
+        # pose goes out first: a message queued behind another on the server's websocket waits
+        # for the browser's acknowledgement of that one (Nagle's algorithm, ~40 ms)
+        pose = self.solve(goals, max_time=None if final else DRAG_SOLVE_TIME, report=False)
         self._update(xzx=pose, goals=goals, solved=seq)
         if final:
+            self._report()
             self._draw_plot()
 
     def wait(self, timeout: float = 10.0) -> bool:
-        """Block until the newest goal is solved and every view shows it."""
+        """Block until the newest goal is solved (fully, once a moved slider has rested) and every
+        view shows it."""
+        rest = self._rest
+        if rest is not None:
+            rest.join(timeout)
+            if rest.is_alive():
+                return False
         return self._solves.wait(timeout) and super().wait(timeout)
 
     def solve(self, goals: np.ndarray, max_time: float | None = None, report: bool = True) -> np.ndarray:
@@ -1059,12 +1100,20 @@ class IKWidget(_RigView):
                 restarts=0 if max_time is not None else FINAL_RESTARTS,
                 callback=lambda it, a, e: history.append((np.array(a).reshape(-1, 3), e)),
             )  # fmt: skip
-        self.pose, self._history = result.angles, history
+        # a move (a drag, a slide) is solved in steps: its iterations are kept until it is reported
+        self._moving_history += history[1:] if self._moving_history else history
+        self.pose = result.angles
         self.result = result
         if report:
-            self.counter.value = self._summary(result)
-            self.replay.disabled = len(history) < 2
+            self._report()
         return result.angles
+
+    def _report(self) -> None:
+        """The last solve under the controls: why it stopped, how far it went; replay (and the
+        plot) then show every iteration since the goals last rested."""
+        self._history, self._moving_history = self._moving_history, []
+        self.counter.value = self._summary(self.result)
+        self.replay.disabled = len(self._history) < 2
 
     def _textbook_result(self, pose: np.ndarray, goals: np.ndarray, history: list) -> IKResult:
         """The textbook descent's answer as an :class:`IKResult` (it stops when no step lowers E)."""
@@ -1107,9 +1156,9 @@ class IKWidget(_RigView):
     def _show_caption(self) -> None:
         """While a replay plays, the counter says which iteration is shown."""
         view = self.view
-        if self._captions and len(view.clip_poses) == len(self._captions):
-            k = int(np.clip(round(view.time * REPLAY_FPS), 0, len(self._captions) - 1))
-            self.counter.value = self._captions[k]
+        clip = view.baked
+        if self._captions and clip is not None and clip.captions == tuple(self._captions):
+            self.counter.value = self._captions[clip.frame_at(view.time)]
 
     def _draw_plot(self) -> None:
         energy = np.array([e for _, e in self._history[1:]], float)
@@ -1130,6 +1179,8 @@ class IKWidget(_RigView):
         _show_plot(self.plot, _figure_png(draw, size=(3.6, 2.0), margins=(0.2, 0.96, 0.22, 0.95)))
 
     def close(self) -> None:
+        if self._rest is not None:
+            self._rest.cancel()
         self._solves.close()
         super().close()
 
@@ -1160,6 +1211,8 @@ class WeightsWidget(_RigView):
         skel = rig.skeleton
         self._weighted = [b for b in range(skel.n_bones) if skel.weight_index[b] >= 0]
         self.bone = self._weighted[len(self._weighted) // 2]
+        self.twist = _slider("twist", min=-180, max=180, step=5, value=0, readout_format=".0f")
+        self.twist.add_class("kinlab-drive")
         third = (max(int(size[0]) // 3 - 8, 120), int(size[1]))
         self._add_view(third, dict(scene_options, coloring="heat", skeleton=True, bone=self.bone))
         self.lbs_view = self._add_view(third, dict(scene_options, method="lbs", coloring="weights"))
@@ -1169,14 +1222,13 @@ class WeightsWidget(_RigView):
         self.method_picker = _toggles(
             [("file", "file"), ("bone heat", "heat"), ("envelope", "envelope")], "file", "weights"
         )
-        self.twist = _slider("twist", min=-180, max=180, step=5, value=0, readout_format=".0f")
-        self.twist.add_class("kinlab-drive")
         self._weights = {"file": rig.weights}
         self._links = [W.link((self, "bone"), (self.bone_picker, "value")),
                        W.link((self, "method"), (self.method_picker, "value"))]  # fmt: skip
         self.observe(lambda _: self._on_bone(), "bone")
         self.observe(lambda _: self._on_method(), "method")
-        self.twist.observe(lambda _: self._update(xzx=self.pose()), "value")
+        # the views follow the linked slider by themselves; the slots record the pose for a fallback
+        self.twist.observe(lambda _: self._update(xzx=self.pose(), send=False), "value")
         self._on_bone()
         captioned = [
             W.VBox([W.HTML(f"<b>{text}</b>"), self._slot(i)], layout=W.Layout(flex="1 1 0", min_width="0"))
@@ -1205,7 +1257,13 @@ class WeightsWidget(_RigView):
         a[self.bone, 0] = self.twist.value
         return a
 
+    def _attach(self, index: int, view: View) -> None:
+        super()._attach(index, view)
+        view.link_pose_sliders([self.twist], [(self.bone, 0)])  # the browser twists the bone
+
     def _on_bone(self) -> None:
+        for view in self.views:  # relinked before the pose is sent: the new bone twists, the old one untwists
+            view.link_pose_sliders([self.twist], [(self.bone, 0)])
         self._update(0, bone=self.bone)
         self._update(xzx=self.pose())
 
