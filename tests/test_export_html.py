@@ -146,12 +146,13 @@ def test_site_layout(sites):
 
 def test_page_state_is_prepared_for_no_kernel(sites):
     """The three.js bundle is not in the page (the site's script has it); the IK view cannot be
-    dragged and is named for the note; the page's size stays small."""
+    dragged and is named for the note; the page's size stays small (six views' meshes: 1.1 MB;
+    the bundle once more would take it past 1.7 MB)."""
     page = sites["executed"] / "small.html"
-    assert page.stat().st_size < 1e6, f"{page}: {page.stat().st_size / 1e6:.2f} MB"
+    assert page.stat().st_size < 1.4e6, f"{page}: {page.stat().st_size / 1e6:.2f} MB"
     models = _page_state(page)["state"]
     live = {i: m["state"] for i, m in models.items() if "_runtime" in m["state"]}
-    assert len(live) == 3
+    assert len(live) == 6
     for s in live.values():
         assert s["_esm"] == export.STATIC_ESM
         runtime = s["_runtime"].removeprefix("IPY_MODEL_")
@@ -179,11 +180,11 @@ def test_no_execute_without_widget_state_says_so(browser, sites, tmp_path, capsy
     nbformat.write(nb, src)
     assert main(["export-html", str(src), "--out", str(tmp_path / "site"), "--no-execute"]) == 0
     err = capsys.readouterr().err
-    assert "warning:" in err and "stateless.ipynb: saved without widget state, so its 3 widget(s) are left out" in err
+    assert "warning:" in err and "stateless.ipynb: saved without widget state, so its 4 widget(s) are left out" in err
     assert export.STATE_MIME not in _Page(tmp_path / "site" / "stateless.html").scripts
     browser.errors.clear()
     assert not _open_offline(browser, tmp_path / "site", "stateless.html")
-    assert browser.locator(".kinlab-static-missing").count() == 3 and not browser.errors  # where each widget was
+    assert browser.locator(".kinlab-static-missing").count() == 4 and not browser.errors  # where each widget was
     assert "LiveView object" not in (tmp_path / "site" / "stateless.html").read_text(encoding="utf-8")
 
 
