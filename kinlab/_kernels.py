@@ -92,6 +92,12 @@ def _part(X, a, b):
 
 
 @numba.njit(inline="always")
+def _twelve(x):
+    """``x[0], ..., x[11]`` as twelve values (entries of a stacked transform, or rows of a block)."""
+    return x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11]
+
+
+@numba.njit(inline="always")
 def _add(m, w, s):
     """``m + w · s``: the blend so far plus weight ``w`` times one column's stacked transform."""
     return (
@@ -166,25 +172,14 @@ def _columns(Wt, S, V, N, out, out_n, a, n, acc) -> None:
     """
     nw = Wt.shape[0]
     acc[:, :n] = 0.0
-    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11 = (
-        acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9], acc[10], acc[11]
-    )  # fmt: skip
+    r0, r1, r2, r3, r4, r5, r6, r7, r8, r9, r10, r11 = _twelve(acc)
     for p in range(0, nw - 3, 4):
         u, v, w, x = Wt[p, a : a + n], Wt[p + 1, a : a + n], Wt[p + 2, a : a + n], Wt[p + 3, a : a + n]
-        s, t, q, e = S[p], S[p + 1], S[p + 2], S[p + 3]
-        # Scalars, not s[k] in the loop: LLVM then hoists them out of it.
-        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = (
-            s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11]
-        )  # fmt: skip
-        t0, t1, t2, t3, t4, t5, t6, t7, t8, t9, t10, t11 = (
-            t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7], t[8], t[9], t[10], t[11]
-        )  # fmt: skip
-        q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, q10, q11 = (
-            q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11]
-        )  # fmt: skip
-        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = (
-            e[0], e[1], e[2], e[3], e[4], e[5], e[6], e[7], e[8], e[9], e[10], e[11]
-        )  # fmt: skip
+        # Scalars, not S[p, k] in the loop: LLVM then hoists them out of it.
+        s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10, s11 = _twelve(S[p])
+        t0, t1, t2, t3, t4, t5, t6, t7, t8, t9, t10, t11 = _twelve(S[p + 1])
+        q0, q1, q2, q3, q4, q5, q6, q7, q8, q9, q10, q11 = _twelve(S[p + 2])
+        e0, e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11 = _twelve(S[p + 3])
         for i in range(n):
             c0, c1, c2, c3 = u[i], v[i], w[i], x[i]
             r0[i] = (((r0[i] + s0 * c0) + t0 * c1) + q0 * c2) + e0 * c3
