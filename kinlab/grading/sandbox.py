@@ -911,20 +911,20 @@ def _child_main(work: str) -> None:
             raise SystemExit("could not drop to the sandbox user")
     _cut_network()
     Path(READY).write_text("1")
-    streams = [_CappedStream(1, first.output_kb << 10)]  # the top-level code's output: the log
-    sys.stdout = sys.stderr = streams[0]
+    stream = _CappedStream(1, first.output_kb << 10)  # the top-level code's output: the log
+    sys.stdout = sys.stderr = stream
 
     def start_job(folder: Path) -> None:
         """Point stdout and stderr (Python's and the descriptors) at the job's own output file."""
-        sys.stdout.flush()
-        streams[-1].close_note()
+        nonlocal stream
+        stream.close_note()
         fd = os.open(folder / OUTPUT, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         os.dup2(fd, 1)
         os.dup2(fd, 2)
         os.close(fd)
-        streams.append(_CappedStream(1, first.output_kb << 10))
-        sys.stdout = sys.stderr = streams[-1]
+        stream = _CappedStream(1, first.output_kb << 10)  # each job its own share of the output limit
+        sys.stdout = sys.stderr = stream
 
     run_jobs(jobs, cases, chunks, Path.cwd(), start_job)
-    streams[-1].close_note()
+    stream.close_note()
     os._exit(0)  # no atexit hooks, no finalizers: nothing student code registered runs after this
