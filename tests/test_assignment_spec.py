@@ -203,3 +203,16 @@ def test_student_packages_go_into_the_bundles_requirements(tmp_path):
     with zipfile.ZipFile(make_autograder_zip(a, tmp_path / "autograder.zip")) as zf:
         requirements = zf.read("requirements.txt").decode().splitlines()
     assert "sympy>=1.12" in requirements and any(r.startswith("numpy") for r in requirements)
+
+
+def test_a_misspelt_argument_name_is_named_with_the_one_kinlab_builds(tmp_path):
+    """`args = ["skeletn"]` is taken for a literal argument of the instructor's own; the error at build
+    time then says which argument kinlab would build (an instructor's typo, not a missing value)."""
+    from kinlab.grading.cases import build_inputs
+
+    a = load_assignment(spec_dir(tmp_path, SPEC.replace('args = ["skeleton"]', 'args = ["skeletn"]')))
+    spec = a.functions["forward_kinematics"]
+    with pytest.raises(SpecError, match=r"no value for argument 'skeletn'; did you mean 'skeleton'"):
+        build_inputs(spec, spec.cases[0])
+    fine = a.functions["euler_angles_to_transform"]
+    assert build_inputs(fine, fine.cases[0])["xzx"].tolist() == [0, 90, 0]

@@ -11,6 +11,7 @@ case (``{ u = [1, 0, 0], angle = 30 }``).
 
 from __future__ import annotations
 
+import difflib
 from typing import Any
 
 import numpy as np
@@ -134,7 +135,9 @@ def _literals(recipe: dict[str, Any], args: tuple[str, ...], out: dict[str, Any]
         if name in out or (name in ARGUMENTS and ARGUMENTS[name].composite):
             continue
         if name not in recipe:
-            raise SpecError(f"{where}: no value for argument {name!r}; add {name} = <literal value> to the case")
+            close = difflib.get_close_matches(name, list(ARGUMENTS), n=1)
+            hint = f"did you mean {close[0]!r} (an argument kinlab builds)? If not, " if close else ""
+            raise SpecError(f"{where}: no value for argument {name!r}; {hint}add {name} = <literal value> to the case")
         try:
             out[name] = np.asarray(recipe[name])
         except ValueError:  # a ragged list

@@ -306,7 +306,7 @@ ARGUMENTS: dict[str, Argument] = {
         Argument("keyframes", "keyframes", "[(time, (3,) values), ...] from `keyframes` / `n_keys`"),
         Argument("t", "float", "the query time, from `t`"),
         Argument("V", "array", "(nv, 3) rest vertices of the rig's mesh (every `vertex_stride`-th)", rig=True),
-        Argument("W", "array", "(nv, n) skinning weights: the rig's, or random (`weights`)", rig=True),
+        Argument("W", "array", "(nv, nw) skinning weights: the rig's, or random (`weights`)", rig=True),
         Argument("T", "array", "(n, 4, 4) posed transforms of the case's pose", rig=True),
         Argument("A", "array", "(3n,) pose, from `A`", rig=True),
         Argument("b", "array", "(k,) end-effector bone indices, from `b`", rig=True),
