@@ -8,7 +8,8 @@ turns it, that each key press on its widget's drive slider draws a new frame
 (``data-kinlab-frame``), and that the bone matrices the browser uploaded equal kinlab's FK in
 the kernel.  IK views: a mouse drag of a goal moves the effector's tip to it (checked in the
 kernel).  Timelines: the clip plays in the browser.  In the tour, the mesh skinned on the GPU
-(read back) equals kinlab's LBS and DQS.
+(read back) equals kinlab's LBS and DQS.  The server has loaded kinlab's server extension
+(kinlab_jupyter).
 
 Figures (latencies, playback rate) go to the JSON file ``$KINLAB_BROWSER_RESULTS`` when set
 (benchmarks/bench_widgets.py sets it).  Skips only when chromium truly cannot be had; with
@@ -344,8 +345,10 @@ def _skinned_like_kinlab(page, widget, view, label: str) -> None:
         assert float(err) < 1e-4, f"{label}: the GPU's {method} differs from kinlab's by {err}"
 
 
-def _drag_goal(page, view, label: str) -> list[float]:
-    """Drag goal 0 with the mouse; the kernel's pose then puts the effector's tip on it."""
+def _drag_goal(page, view, label: str) -> dict:
+    """Drag goal 0 with the mouse; the kernel's pose then puts the effector's tip on it.  Returns
+    the view's drag latencies (``drag``: pointer event -> pose drawn, ms; ``trace``: the page
+    times of each answered request's stages)."""
     vid = view.get_attribute("data-kinlab-id")
     before = json.loads(_view(page, vid, "print(json.dumps(kl.tips(view.skel, view._effectors).tolist()))"))
     g = view.evaluate("el => el.kinlab.goalScreen(0)")
@@ -370,7 +373,7 @@ def _drag_goal(page, view, label: str) -> list[float]:
     before_d, after_d = map(float, out.split())
     assert before_d > 0.02, f"{label}: the drag did not move the goal ({before_d})"
     assert after_d < 0.1 * before_d, f"{label}: the tip did not follow the goal ({before_d} -> {after_d})"
-    return view.evaluate("el => el.kinlab.latencies().drag")
+    return view.evaluate("el => el.kinlab.latencies()")
 
 
 def _plays(page, widget, view, label: str) -> float:
@@ -390,6 +393,15 @@ def _plays(page, widget, view, label: str) -> float:
     told = float(_view(page, view.get_attribute("data-kinlab-id"), "print(repr(view.time))"))
     assert told == pytest.approx(shown, abs=1e-9), f"{label}: paused at {shown} s, the kernel heard {told} s"
     return 1000 * stats["frames"] / (stats["now"] - stats["started"])
+
+
+def test_the_server_loads_kinlabs_extension(lab):
+    """pip installed the config that enables kinlab_jupyter (kernel websockets without Nagle's
+    delay, which held a drag's answers back ~40 ms) in this environment, and the server loaded it."""
+    config = Path(sys.prefix) / "etc" / "jupyter" / "jupyter_server_config.d" / "kinlab.json"
+    _need(config.exists(), f"kinlab is not pip-installed in this environment ({config} missing)")
+    log = (lab["tmp"] / "server.log").read_text()
+    assert "kinlab: kernel websockets send without Nagle's delay" in log, log[-3000:]
 
 
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
@@ -427,7 +439,8 @@ def test_notebook_in_browser(browser_page, lab, notebook):
         result = {"notebook": notebook.stem, "widget": i, "key_to_frame_ms": _frames_per_key(page, widget, view, label)}
         _matrices_are_fk(page, view, label)
         if view.evaluate("el => el.kinlab.draggable()"):
-            result["drag_to_pose_ms"] = _drag_goal(page, view, label)
+            drag = _drag_goal(page, view, label)
+            result["drag_to_pose_ms"], result["drag_trace"] = drag["drag"], drag["trace"]
         if widget.locator(".kinlab-play").count():
             result["playback_fps"] = _plays(page, widget, view, label)
         if notebook.stem.startswith("00") and i == 0:
