@@ -2,9 +2,10 @@
 WebGL through SwiftShader (no GPU needed).
 
 One JupyterLab server for all notebooks.  For each: open it at 1280x1000 with the file browser
-open, run all cells, check that no cell wrote to stderr and that no control lies beyond the
-notebook panel; then for every live 3D view check that it drew (not blank), that a mouse drag
-turns it, that each key press on its widget's drive slider draws a new frame
+open, run all cells, check that no cell wrote to stderr, that no control lies beyond the
+notebook panel and that no widget (nor a group of bare live views with their controls, as in
+notebooks 06 and 07) is taller than a laptop's notebook area; then for every live 3D view check
+that it drew (not blank), that a mouse drag turns it, that each key press on its widget's drive slider draws a new frame
 (``data-kinlab-frame``), and that the bone matrices the browser uploaded equal kinlab's FK in
 the kernel.  IK views: a mouse drag of a goal moves the effector's tip to it (checked in the
 kernel).  Timelines: the clip plays in the browser.  In the tour, the mesh skinned on the GPU
@@ -184,13 +185,30 @@ _OVERFLOW = """() => {
              || document.querySelector('.jp-NotebookPanel .jp-Notebook');
   const right = panel.getBoundingClientRect().right;
   const bad = [];
-  for (const el of document.querySelectorAll('.kinlab-widget .widget-inline-hbox, .kinlab-widget button, '
-                                             + '.kinlab-widget canvas, .kinlab-widget img, .kinlab-widget select')) {
+  const parts = ['.widget-inline-hbox', 'button', 'canvas', 'img', 'select'];
+  const controls = ['.kinlab-widget', '.kinlab-group'].flatMap((box) => parts.map((p) => `${box} ${p}`));
+  for (const el of document.querySelectorAll(controls.join(', '))) {
     const r = el.getBoundingClientRect();
     if (r.width > 0 && r.right > right + 1) bad.push(`${el.className || el.tagName}: right ${r.right} > ${right}`);
   }
   return bad;
 }"""
+
+# In the page: mark the outputs that show live views outside a kinlab widget (notebooks 06 and 07:
+# LiveViews with controls of their own) "kinlab-group", to be checked as the widgets are.
+_MARK_GROUPS = """() => {
+  for (const out of document.querySelectorAll('.jp-OutputArea-output')) {
+    if (out.querySelector('.kinlab-live') && !out.querySelector('.kinlab-widget')) out.classList.add('kinlab-group');
+  }
+}"""
+
+# In the kernel (with `view`): the controls linked to a bare view's clip get the classes a
+# TimelineWidget gives its own (its time slider is the one the test drives).
+_TAG_LINKED = """for link, cls in zip(getattr(view, "_clip_links", []), ("kinlab-drive", "kinlab-play")):
+    link.source[0].add_class(cls)
+"""
+
+NOTEBOOK_AREA = 680  # px: the notebook area's height at 1280x800 with the file browser open
 
 # In the page: arm a timer on a view: key press -> the view's frame counter changes.
 _ARM = """el => {
@@ -416,12 +434,16 @@ def test_notebook_in_browser(browser_page, lab, notebook):
     assert errors.count() == 0, f"{name}: a cell wrote to stderr:\n" + "\n---\n".join(errors.all_inner_texts())[:4000]
     failed = page.locator(".kinlab-widget .kinlab-error")
     assert failed.count() == 0, f"{name}: a widget reported an error: {failed.all_inner_texts()}"
-    widgets = page.locator(".kinlab-widget")
     page.wait_for_function(
         "n => document.querySelectorAll('.kinlab-widget .kinlab-live[data-kinlab-frame]').length >= n"
         " && [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)",
-        arg=widgets.count(), timeout=60_000,
+        arg=page.locator(".kinlab-widget").count(), timeout=60_000,
     )  # fmt: skip
+    page.evaluate(_MARK_GROUPS)
+    for view in page.locator(".kinlab-group .kinlab-live").all():
+        _view(page, view.get_attribute("data-kinlab-id"), _TAG_LINKED)
+    widgets = page.locator(".kinlab-widget, .kinlab-group")  # in page order
+    assert widgets.count() > 0, f"{name}: no live view"
     results = []
     for i in range(widgets.count()):
         widget = widgets.nth(i)
@@ -430,6 +452,9 @@ def test_notebook_in_browser(browser_page, lab, notebook):
         label = f"{name} widget {i}"
         overflow = page.evaluate(_OVERFLOW)
         assert not overflow, f"{label}: controls beyond the notebook panel at 1280 px: {overflow[:5]}"
+        height = widget.bounding_box()["height"]
+        assert height <= NOTEBOOK_AREA, f"{label}: {height:.0f} px tall, over the {NOTEBOOK_AREA} px notebook area"
+        assert widget.locator(".kinlab-drive .noUi-handle").count(), f"{label}: no slider drives its views"
         views = widget.locator(".kinlab-live")
         for j in range(views.count()):
             stats = views.nth(j).evaluate("el => el.kinlab.pixelStats()")

@@ -12,9 +12,8 @@ import os
 import time
 
 import pytest
-from test_browser import _OVERFLOW, kernel, notebook_page
+from test_browser import _OVERFLOW, NOTEBOOK_AREA, kernel, notebook_page
 
-NOTEBOOK_AREA = 680  # px: the notebook area's height at 1280x800 with the file browser open
 VIEWPORT = {"width": 1280, "height": 800}
 
 CELLS = [
