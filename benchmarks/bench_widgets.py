@@ -8,7 +8,9 @@ rendered JPEG picture of the same rig measured in the same run as the baseline),
 IK goal -> solved pose drawn (robot arm, character), playback rate of the character's clip, a
 60 Hz pose stream from the kernel (fraction delivered), the kernel's resident memory with four
 live views (against the same kernel before any view), and how much a saved notebook grows per
-view.  Prints Markdown for benchmarks/RESULTS.md.
+view.  Then, in two fresh servers, notebook 05's goal sliders and a drag after them with kinlab's
+server extension (kinlab_jupyter: no Nagle delay on kernel websockets) and without it (the
+baseline).  Prints Markdown for benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -101,6 +103,27 @@ def _drag(page, index: int, steps: int = 60) -> dict:
     page.mouse.up()
     time.sleep(1.0)
     return view.evaluate("el => el.kinlab.latencies()")
+
+
+def _nagle(tmp: Path) -> dict[str, dict]:
+    """Notebook 05's two IKWidgets (robot arm, character) with kinlab's server extension
+    (TCP_NODELAY on kernel websockets) and, as the baseline, with it disabled, each in a fresh
+    server: per widget 10 key presses on a goal slider (press -> solved pose drawn, ms), then a
+    goal drag (``_drag``).  Keyed by (setting, widget)."""
+    notebook = ROOT / "notebooks" / "05_inverse_kinematics.ipynb"
+    out = {}
+    for setting, enabled in (("kinlab_jupyter on", True), ("kinlab_jupyter off (Nagle)", False)):
+        folder = tmp / f"nagle-{enabled}"
+        folder.mkdir()
+        config = {"ServerApp": {"jpserver_extensions": {"kinlab_jupyter": enabled}}}
+        with jupyter_lab(folder, [notebook], config) as lab, chromium_page(folder) as page:
+            run_all(page, lab, notebook.name)
+            page.wait_for_function(
+                "() => [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)"
+            )
+            for index, name in enumerate(("robot arm", "character")):
+                out[setting, name] = {"keys": _presses(page, index, "live", n=10), **_drag(page, index, steps=30)}
+    return out
 
 
 def _playback(page, index: int, seconds: float = 4.0) -> dict:
@@ -308,6 +331,7 @@ def main() -> None:
             stream = _stream(page, 0)
             assert not page.errors, page.errors
         saved = _saved_growth(tmp)
+        nagle = _nagle(tmp)
     print(f"load average during the run: {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} (2 cores, shared)\n")
     print("| measured (headless chromium, SwiftShader WebGL) | result | target |\n| --- | --- | --- |")
     print(f"| slider -> frame drawn, live view (character, 800x600) | {stats(slider_live)} | ≤ 20 ms |")
@@ -318,6 +342,10 @@ def main() -> None:
     print(f"| drag goal -> IK pose drawn, character (two hands) | {stats(drag_character['drag'])} | ≤ 80 ms |")
     for name, drag in (("robot arm", drag_arm), ("character", drag_character)):
         print(f"| drag stages, {name} (medians, ms) | {breakdown(drag['trace'])} | |")
+    for (setting, name), r in nagle.items():
+        print(f"| notebook 05, {name}: goal slider -> IK pose drawn, {setting} | {stats(r['keys'])} | ≤ 50 ms |")
+        drag = f"{stats(r['drag'])}; stages {breakdown(r['trace'])}"
+        print(f"| notebook 05, {name}: then a drag -> IK pose drawn, {setting} | {drag} | ≤ 80 ms |")
     size = f"{ceiling['width']}x{ceiling['height']}"
     print(f"| playback, character clip ({size}) | {play['fps']:.0f} frames/s ({play['frames']} frames) | |")
     print(f"| baseline: an empty {size} WebGL canvas cleared each animation frame | {ceiling['fps']:.0f} frames/s | |")
@@ -351,11 +379,15 @@ def main() -> None:
             env = dict(os.environ, KINLAB_BROWSER_RESULTS=str(out))
             test = str(ROOT / "tests" / "test_browser.py")
             subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", test], env=env, check=True)
-            print("\n| notebook#widget | key press -> frame | drag -> pose | playback |\n| --- | --- | --- | --- |")
+            print(
+                "\n| notebook#widget | key press -> frame | drag -> pose | drag stages (medians, ms) | playback |"
+                "\n| --- | --- | --- | --- | --- |"
+            )
             for key, r in sorted(json.loads(out.read_text()).items()):
                 drag = stats(r["drag_to_pose_ms"]) if "drag_to_pose_ms" in r else ""
+                stages = breakdown(r["drag_trace"]) if r.get("drag_trace") else ""
                 fps = f"{r['playback_fps']:.0f} fps" if "playback_fps" in r else ""
-                print(f"| {key} | {stats(r['key_to_frame_ms'])} | {drag} | {fps} |")
+                print(f"| {key} | {stats(r['key_to_frame_ms'])} | {drag} | {stages} | {fps} |")
 
 
 if __name__ == "__main__":

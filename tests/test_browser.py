@@ -85,9 +85,10 @@ def lab(tmp_path_factory):
 
 
 @contextlib.contextmanager
-def jupyter_lab(tmp: Path, notebooks: list[Path]):
+def jupyter_lab(tmp: Path, notebooks: list[Path], server_config: dict | None = None):
     """A JupyterLab server on 127.0.0.1 serving copies of ``notebooks``, with a token and private
-    config/runtime dirs; killed by PID on the way out."""
+    config/runtime dirs (``server_config``: written there as jupyter_server_config.json); killed by
+    PID on the way out."""
     work = tmp / "notebooks"
     work.mkdir()
     for nb in notebooks:  # a copy: the browser saves what it runs
@@ -95,6 +96,8 @@ def jupyter_lab(tmp: Path, notebooks: list[Path]):
     dirs = {k: tmp / k.lower() for k in ("JUPYTER_CONFIG_DIR", "JUPYTER_RUNTIME_DIR", "IPYTHONDIR")}
     for d in dirs.values():
         d.mkdir()
+    if server_config:
+        (dirs["JUPYTER_CONFIG_DIR"] / "jupyter_server_config.json").write_text(json.dumps(server_config))
     env = dict(os.environ, **{k: str(v) for k, v in dirs.items()})
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
     port, token = _free_port(), secrets.token_hex(16)

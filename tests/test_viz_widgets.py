@@ -270,7 +270,8 @@ def test_timeline_play_turns_into_pause_and_plays_the_clip(arm):
 def test_ik_widget_reaches_a_moved_goal(arm):
     w = kl.IKWidget(arm, size=(160, 120), backend="pyvista")
     try:
-        assert w.wait()
+        assert w.wait()  # and the warm-up solve on the solver thread (loading compiled kernels) changed nothing
+        np.testing.assert_array_equal(w.pose, arm.skeleton.xzx)
         # before the first solve: no energy of nothing, no empty plot
         assert "nan" not in w.counter.value and "0 iterations" not in w.counter.value
         assert w.plot.layout.display == "none" and w.result is None and w.replay.disabled

@@ -949,7 +949,7 @@ class IKWidget(_RigView):
         self._moving_history: list[tuple[np.ndarray, float]] = []  # those of the move going on
         self._rest: threading.Timer | None = None  # the full solve due when a goal slider rests
         self._captions: list[str] = []
-        self._solves = Mailbox(self._solve_request, on_error=self._set_error, name="kinlab-ik")
+        self._solves = Mailbox(self._solve_request, setup=self._warm_up, on_error=self._set_error, name="kinlab-ik")
         self.goals = tips(skel, self.bones)  # (k, 3) start at the current tips: nothing to solve
         self._make_controls()
         self._add_view(size, dict(scene_options, effectors=self.bones, goals=self.goals, draggable=True))
@@ -1050,6 +1050,13 @@ class IKWidget(_RigView):
             goals = self.goals.copy()
             goals[k] = np.asarray(drag["position"], float)
             self._set_goals(goals, int(drag.get("seq", 0)), done)
+
+    def _warm_up(self) -> None:
+        """A throwaway solve on the solver thread as the widget is made: the first solve loads the
+        compiled kernels (~0.5 s), which would otherwise lag a student's first drag."""
+        skel = self.rig.skeleton
+        goals = tips(skel, self.bones) + 0.01 * float(skel.length.sum())
+        solve_ik(skel, goals, self.bones, a0=skel.xzx, max_iters=3, restarts=0)
 
     def _solve_request(self, request: tuple[np.ndarray, int | None, bool]) -> None:
         goals, seq, final = request
