@@ -7,10 +7,10 @@ Measures, in one JupyterLab session: slider key press -> new frame drawn (live v
 rendered JPEG picture of the same rig measured in the same run as the baseline), mouse drag of an
 IK goal -> solved pose drawn (robot arm, character), playback rate of the character's clip, a
 60 Hz pose stream from the kernel (fraction delivered), the kernel's resident memory with four
-live views (against the same kernel before any view), and how much a saved notebook grows per
-view.  Then, in two fresh servers, notebook 05's goal sliders and a drag after them with kinlab's
-server extension (kinlab_jupyter: no Nagle delay on kernel websockets) and without it (the
-baseline).  Prints Markdown for benchmarks/RESULTS.md.
+live views (against the same kernel before any view and with the compiled IK kernels loaded),
+and how much a saved notebook grows per view.  Then, in two fresh servers, notebook 05's goal
+sliders and a drag after them with kinlab's server extension (kinlab_jupyter: no Nagle delay on
+kernel websockets) and without it (the baseline).  Prints Markdown for benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -40,6 +40,9 @@ CELLS = [
     "def rss_mb():\n"
     "    return int(open('/proc/self/status').read().split('VmRSS:')[1].split()[0]) / 1024\n"
     "before = rss_mb()",
+    "rig = kl.demo_rig('robot-arm')  # what an IKWidget loads as it is made: numba and the compiled IK kernels\n"
+    "kl.widgets.warm_up_solver(rig.skeleton, rig.ik_bones)\n"
+    "ik = rss_mb()",
     "character, arm = kl.demo_rig('character'), kl.demo_rig('robot-arm')\n"
     "pose = kl.PoseWidget(character, coloring='weights')\npose",
     "timeline = kl.TimelineWidget(character)\ntimeline",
@@ -321,7 +324,7 @@ def main() -> None:
                 " [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)",
                 timeout=60_000,
             )
-            rss = kernel(page, "print(before, live4, rss_mb())").split()
+            rss = kernel(page, "print(before, ik, live4, rss_mb())").split()
             draw = [_view(page, i).evaluate("el => el.kinlab.drawTime(20)") for i in range(4)]
             slider_live = _presses(page, 0, "live")
             slider_pictures = _presses(page, 4, "pictures")
@@ -353,9 +356,11 @@ def main() -> None:
     print(f"| draw one frame (pose, 800x600), per view | {', '.join(f'{d:.1f}' for d in draw)} ms | |")
     delivered = stream["received"] / stream["sent"]
     print(f"| 60 Hz pose stream from the kernel | {stream['received']}/{stream['sent']} ({delivered:.0%}) | ≥ 95% |")
-    print(f"| kernel RSS with four live views (imports, rigs, widgets) | {float(rss[1]):.0f} MB | ≤ 150 MB |")
-    print(f"| baseline: the same kernel before any view; after one more pyvista picture view | {float(rss[0]):.0f} MB; "
-          f"{float(rss[2]):.0f} MB | |")  # fmt: skip
+    before, ik, live4, picture = map(float, rss)
+    print(f"| kernel RSS with four live views (imports, rigs, widgets, IK kernels) | {live4:.0f} MB | ≤ 150 MB |")
+    print(f"| baseline: the same kernel before any view; with the compiled IK kernels loaded (numba); "
+          f"after one more pyvista picture view | {before:.0f} MB; {ik:.0f} MB; {picture:.0f} MB | |")  # fmt: skip
+    print(f"| the four live views' own share (RSS with them - RSS with the IK kernels) | {live4 - ik:.0f} MB | |")
     print(
         f"| saved notebook with widget state: 1 view, 4 views, growth per view | {saved['1 view'] / 1e3:.0f} kB, "
         f"{saved['4 views'] / 1e3:.0f} kB, {saved['per view'] / 1e3:.0f} kB (bundle {saved['bundle'] / 1e3:.0f} kB) "

@@ -40,6 +40,7 @@ from ..ik.solver import IKResult, solve_ik
 from ..ik.textbook import end_effectors_objective_and_gradient, projected_gradient_descent
 from ..kinematics import tips
 from ..rig import Rig
+from ..skeleton import Skeleton
 from ..weights import automatic_weights
 from .cells import own_by_cell
 from .look import SKINNING_METHODS, Clip, View, check_clip
@@ -907,6 +908,14 @@ class TimelineWidget(_RigView):
         )
 
 
+def warm_up_solver(skel: Skeleton, bones: Sequence[int]) -> None:
+    """A throwaway warm solve (as a drag's steps are): the first solve loads the compiled kernels
+    (~0.5 s, with numba), which would otherwise lag a student's first drag.  IKWidget runs it on
+    its solver thread as it is made."""
+    goals = tips(skel, bones) + 0.01 * float(skel.length.sum())
+    solve_ik(skel, goals, bones, a0=skel.xzx, max_iters=3, restarts=0)
+
+
 class IKWidget(_RigView):
     """Drag goals and watch IK pose the rig.
 
@@ -949,7 +958,8 @@ class IKWidget(_RigView):
         self._moving_history: list[tuple[np.ndarray, float]] = []  # those of the move going on
         self._rest: threading.Timer | None = None  # the full solve due when a goal slider rests
         self._captions: list[str] = []
-        self._solves = Mailbox(self._solve_request, setup=self._warm_up, on_error=self._set_error, name="kinlab-ik")
+        warm_up = lambda: warm_up_solver(skel, self.bones)  # on the solver thread: not at the first drag
+        self._solves = Mailbox(self._solve_request, setup=warm_up, on_error=self._set_error, name="kinlab-ik")
         self.goals = tips(skel, self.bones)  # (k, 3) start at the current tips: nothing to solve
         self._make_controls()
         self._add_view(size, dict(scene_options, effectors=self.bones, goals=self.goals, draggable=True))
@@ -1050,13 +1060,6 @@ class IKWidget(_RigView):
             goals = self.goals.copy()
             goals[k] = np.asarray(drag["position"], float)
             self._set_goals(goals, int(drag.get("seq", 0)), done)
-
-    def _warm_up(self) -> None:
-        """A throwaway solve on the solver thread as the widget is made: the first solve loads the
-        compiled kernels (~0.5 s), which would otherwise lag a student's first drag."""
-        skel = self.rig.skeleton
-        goals = tips(skel, self.bones) + 0.01 * float(skel.length.sum())
-        solve_ik(skel, goals, self.bones, a0=skel.xzx, max_iters=3, restarts=0)
 
     def _solve_request(self, request: tuple[np.ndarray, int | None, bool]) -> None:
         goals, seq, final = request
