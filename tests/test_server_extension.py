@@ -4,6 +4,8 @@ That a real server loads it is checked where one runs (tests/test_browser.py).""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -60,3 +62,9 @@ def test_pip_installs_the_config_that_enables_it():
     assert '"etc/jupyter/jupyter_server_config.d" = ["jupyter-config/jupyter_server_config.d/kinlab.json"]' in text
     assert json.loads(config.read_text()) == {"ServerApp": {"jpserver_extensions": {"kinlab_jupyter": True}}}
     assert kinlab_jupyter._jupyter_server_extension_points() == [{"module": "kinlab_jupyter"}]
+
+
+def test_the_server_does_not_import_kinlab_or_numpy():
+    code = "import sys, kinlab_jupyter; print(sorted({'kinlab', 'numpy', 'scipy'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
