@@ -296,6 +296,39 @@ def test_ik_widget_reaches_a_moved_goal(arm):
         w.close()
 
 
+def test_ik_widget_refusing_its_bones_closes_cleanly(arm):
+    """A refused constructor raises the reason; the half-made widget (registered by ipywidgets,
+    which closes it when it is deleted) closes without an error of its own."""
+    from ipywidgets.widgets.widget import _instances
+
+    for bones, reason in (([99], "out of range"), ([], "at least one end-effector bone")):
+        before = set(_instances)
+        with pytest.raises(kl.KinlabValueError, match=reason):
+            kl.IKWidget(arm, bones=bones, size=(160, 120), backend="pyvista")
+        made = [w for k, w in list(_instances.items()) if k not in before and isinstance(w, kl.IKWidget)]
+        assert made
+        for w in made:
+            w.close()
+
+
+def test_picture_view_that_cannot_start_closes_cleanly(arm, monkeypatch):
+    from ipywidgets.widgets.widget import _instances
+
+    from kinlab.notebook import viz as viz_module
+
+    def no_pyvista() -> None:
+        raise kl.KinlabError("pyvista is not installed")
+
+    monkeypatch.setattr(viz_module, "import_pyvista", no_pyvista)
+    before = set(_instances)
+    with pytest.raises(kl.KinlabError, match="pyvista"):
+        widgets.PictureView(arm, size=(160, 120))
+    made = [w for k, w in list(_instances.items()) if k not in before and isinstance(w, widgets.PictureView)]
+    assert made
+    for w in made:
+        w.close()
+
+
 def test_ik_widget_solves_a_moving_slider_in_steps_then_fully_once_it_rests(arm):
     """As a drag: each slider value is solved within a frame's time, and once the slider rests the
     goal is solved fully and reported; replay then holds the steps' iterations too."""

@@ -339,13 +339,15 @@ class PictureView(W.Image):
         return self.renderer.wait(timeout)
 
     def close(self) -> None:
-        if self._closed:
+        if getattr(self, "_closed", False):
             return
         self._closed = True
         self.playing = False
-        for link in self._links:
+        for link in getattr(self, "_links", ()):  # () when the constructor failed (no pyvista)
             link.unlink()
-        self.renderer.close()
+        renderer = getattr(self, "renderer", None)
+        if renderer is not None:
+            renderer.close()
         super().close()
 
 
@@ -958,9 +960,10 @@ class IKWidget(_RigView):
         self._moving_history: list[tuple[np.ndarray, float]] = []  # those of the move going on
         self._rest: threading.Timer | None = None  # the full solve due when a goal slider rests
         self._captions: list[str] = []
+        start = tips(skel, self.bones)  # (k, 3) the goals start at the current tips: nothing to solve
         warm_up = lambda: warm_up_solver(skel, self.bones)  # on the solver thread: not at the first drag
         self._solves = Mailbox(self._solve_request, setup=warm_up, on_error=self._set_error, name="kinlab-ik")
-        self.goals = tips(skel, self.bones)  # (k, 3) start at the current tips: nothing to solve
+        self.goals = start
         self._make_controls()
         self._add_view(size, dict(scene_options, effectors=self.bones, goals=self.goals, draggable=True))
         self.observe(self._on_goals, "goals")
@@ -1189,9 +1192,12 @@ class IKWidget(_RigView):
         _show_plot(self.plot, _figure_png(draw, size=(3.6, 2.0), margins=(0.2, 0.96, 0.22, 0.95)))
 
     def close(self) -> None:
-        if self._rest is not None:
-            self._rest.cancel()
-        self._solves.close()
+        # also for a widget whose constructor refused its arguments (ipywidgets closes it when deleted)
+        rest, solves = getattr(self, "_rest", None), getattr(self, "_solves", None)
+        if rest is not None:
+            rest.cancel()
+        if solves is not None:
+            solves.close()
         super().close()
 
 
