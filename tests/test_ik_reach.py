@@ -99,9 +99,12 @@ def hard_problem():
 
 def test_a_time_budget_returns_the_best_pose_so_far():
     skel, bones, targets = hard_problem()
+    # loaded (numba) before the clock starts, whichever test runs first; the whole solve takes
+    # ~70 ms on the CI machine, so a 10 ms budget runs out with iterations done
+    kl.solve_ik(skel, targets, bones, max_iters=2)
     seen = []
     t0 = time.perf_counter()
-    res = kl.solve_ik(skel, targets, bones, max_iters=10**6, max_time=0.05, callback=lambda it, a, e: seen.append(e))
+    res = kl.solve_ik(skel, targets, bones, max_iters=10**6, max_time=0.01, callback=lambda it, a, e: seen.append(e))
     assert time.perf_counter() - t0 < 1.0
     assert res.reason == "max_time" and not res.converged and inside(skel, res.angles)
     energy = np.sum(misses(skel, bones, targets, res.angles) ** 2)
