@@ -40,9 +40,11 @@ CELLS = [
     "def rss_mb():\n"
     "    return int(open('/proc/self/status').read().split('VmRSS:')[1].split()[0]) / 1024\n"
     "before = rss_mb()",
+    "import time\n"
     "rig = kl.demo_rig('robot-arm')  # what an IKWidget loads as it is made: numba and the compiled IK kernels\n"
+    "t0 = time.perf_counter()\n"
     "kl.widgets.warm_up_solver(rig.skeleton, rig.ik_bones)\n"
-    "ik = rss_mb()",
+    "first_solve, ik = time.perf_counter() - t0, rss_mb()",
     "character, arm = kl.demo_rig('character'), kl.demo_rig('robot-arm')\n"
     "pose = kl.PoseWidget(character, coloring='weights')\npose",
     "timeline = kl.TimelineWidget(character)\ntimeline",
@@ -108,11 +110,21 @@ def _drag(page, index: int, steps: int = 60) -> dict:
     return view.evaluate("el => el.kinlab.latencies()")
 
 
+# In the kernel: the solver mailbox of the index-th IKWidget; its latencies are, per solve it
+# handled, the seconds from the request's arrival in the kernel to the pose sent.
+_SOLVES = (
+    "import json, kinlab as kl\nfrom ipywidgets.widgets.widget import _instances\n"
+    "solves = [w for w in list(_instances.values()) if isinstance(w, kl.IKWidget)][%d]._solves\n"
+)
+_PRINT_SOLVES = "print(json.dumps([1000 * s for s in solves.latencies]))"
+
+
 def _nagle(tmp: Path) -> dict[str, dict]:
     """Notebook 05's two IKWidgets (robot arm, character) with kinlab's server extension
     (TCP_NODELAY on kernel websockets) and, as the baseline, with it disabled, each in a fresh
-    server: per widget 10 key presses on a goal slider (press -> solved pose drawn, ms), then a
-    goal drag (``_drag``).  Keyed by (setting, widget)."""
+    server: per widget 30 key presses on a goal slider (press -> solved pose drawn, ms), then a
+    goal drag (``_drag``, and ``solve``: the kernel's side of each of its steps, ms).  Keyed by
+    (setting, widget)."""
     notebook = ROOT / "notebooks" / "05_inverse_kinematics.ipynb"
     out = {}
     for setting, enabled in (("kinlab_jupyter on", True), ("kinlab_jupyter off (Nagle)", False)):
@@ -125,7 +137,10 @@ def _nagle(tmp: Path) -> dict[str, dict]:
                 "() => [...document.querySelectorAll('.kinlab-live')].every(e => +e.dataset.kinlabFrame > 0)"
             )
             for index, name in enumerate(("robot arm", "character")):
-                out[setting, name] = {"keys": _presses(page, index, "live", n=10), **_drag(page, index, steps=30)}
+                keys = _presses(page, index, "live", n=30)
+                kernel(page, _SOLVES % index + "solves.latencies.clear()")
+                out[setting, name] = {"keys": keys, **_drag(page, index, steps=30)}
+                out[setting, name]["solve"] = json.loads(kernel(page, _SOLVES % index + _PRINT_SOLVES))
     return out
 
 
@@ -325,6 +340,7 @@ def main() -> None:
                 timeout=60_000,
             )
             rss = kernel(page, "print(before, ik, live4, rss_mb())").split()
+            first_solve = float(kernel(page, "print(first_solve)"))
             draw = [_view(page, i).evaluate("el => el.kinlab.drawTime(20)") for i in range(4)]
             slider_live = _presses(page, 0, "live")
             slider_pictures = _presses(page, 4, "pictures")
@@ -347,7 +363,8 @@ def main() -> None:
         print(f"| drag stages, {name} (medians, ms) | {breakdown(drag['trace'])} | |")
     for (setting, name), r in nagle.items():
         print(f"| notebook 05, {name}: goal slider -> IK pose drawn, {setting} | {stats(r['keys'])} | ≤ 50 ms |")
-        drag = f"{stats(r['drag'])}; stages {breakdown(r['trace'])}"
+        drag = f"{stats(r['drag'])}; stages {breakdown(r['trace'])}; in the kernel: arrival -> pose sent"
+        drag += f" {stats(r['solve'])}"
         print(f"| notebook 05, {name}: then a drag -> IK pose drawn, {setting} | {drag} | ≤ 80 ms |")
     size = f"{ceiling['width']}x{ceiling['height']}"
     print(f"| playback, character clip ({size}) | {play['fps']:.0f} frames/s ({play['frames']} frames) | |")
@@ -361,6 +378,7 @@ def main() -> None:
     print(f"| baseline: the same kernel before any view; with the compiled IK kernels loaded (numba); "
           f"after one more pyvista picture view | {before:.0f} MB; {ik:.0f} MB; {picture:.0f} MB | |")  # fmt: skip
     print(f"| the four live views' own share (RSS with them - RSS with the IK kernels) | {live4 - ik:.0f} MB | |")
+    print(f"| a kernel's first IK solve (loads numba and the IK kernels: IKWidget's warm-up) | {first_solve:.2f} s | |")
     print(
         f"| saved notebook with widget state: 1 view, 4 views, growth per view | {saved['1 view'] / 1e3:.0f} kB, "
         f"{saved['4 views'] / 1e3:.0f} kB, {saved['per view'] / 1e3:.0f} kB (bundle {saved['bundle'] / 1e3:.0f} kB) "

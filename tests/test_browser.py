@@ -5,12 +5,12 @@ One JupyterLab server for all notebooks.  For each: open it at 1280x1000 with th
 open, run all cells, check that no cell wrote to stderr, that no control lies beyond the
 notebook panel and that no widget (nor a group of bare live views with their controls, as in
 notebooks 06 and 07) is taller than a laptop's notebook area; then for every live 3D view check
-that it drew (not blank), that a mouse drag turns it, that each key press on its widget's drive slider draws a new frame
-(``data-kinlab-frame``), and that the bone matrices the browser uploaded equal kinlab's FK in
-the kernel.  IK views: a mouse drag of a goal moves the effector's tip to it (checked in the
-kernel).  Timelines: the clip plays in the browser.  In the tour, the mesh skinned on the GPU
-(read back) equals kinlab's LBS and DQS.  The server has loaded kinlab's server extension
-(kinlab_jupyter).
+that it drew (not blank), that a mouse drag turns it, that each key press on its widget's drive
+slider draws a new frame (``data-kinlab-frame``), and that the bone matrices the browser
+uploaded equal kinlab's FK in the kernel.  IK views: a mouse drag of a goal moves the effector's
+tip to it (checked in the kernel).  Timelines: the clip plays in the browser.  In the tour, the
+mesh skinned on the GPU (read back) equals kinlab's LBS and DQS.  The server has loaded kinlab's
+server extension (kinlab_jupyter).
 
 Figures (latencies, playback rate) go to the JSON file ``$KINLAB_BROWSER_RESULTS`` when set
 (benchmarks/bench_widgets.py sets it).  Skips only when chromium truly cannot be had; with
