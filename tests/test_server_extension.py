@@ -3,6 +3,7 @@ That a real server loads it is checked where one runs (tests/test_browser.py).""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import subprocess
 import sys
@@ -39,6 +40,20 @@ def test_the_connection_turns_nagle_off_before_it_connects():
     assert issubclass(cls, _Connection) and cls.__name__ == "NoDelay_Connection"
     assert cls(_Handler(log)).connect() == "the base's future"
     assert log == [("nodelay", True), ("connect", None)]
+
+
+def test_an_async_connection_class_stays_async():
+    """A gateway's connection class connects with a coroutine: the subclass hands it back."""
+
+    class _AsyncConnection(_Connection):
+        async def connect(self) -> str:
+            self.websocket_handler.log.append(("connect", None))
+            return "connected"
+
+    log: list = []
+    pending = kinlab_jupyter.without_nagle(_AsyncConnection)(_Handler(log)).connect()
+    assert log == [("nodelay", True)]  # before the coroutine runs: at once
+    assert asyncio.run(pending) == "connected" and log == [("nodelay", True), ("connect", None)]
 
 
 def test_loading_wraps_whatever_connection_class_the_server_has():
